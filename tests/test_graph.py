@@ -92,6 +92,25 @@ def test_the_timing_mode_reaches_the_bridge_and_a_bad_one_is_refused():
         build_graph(GraphOptions(timing_mode="fast"))
 
 
+def test_lockstep_waits_for_the_policy_only_when_one_answers():
+    def waits(**options):
+        return build_graph(GraphOptions(timing_mode="lockstep", **options)).node("piper_sim_bridge").parameters[
+            "lockstep_wait_for"]
+
+    assert waits() == "joint_command"
+    assert waits(checkpoint="runs/vla") == "joint_command,action_chunk"
+    assert waits(expert_policy=True) == "joint_command,action_chunk"
+
+
+def test_the_expert_policy_replaces_the_policy_node_in_the_sim():
+    graph = build_graph(GraphOptions(expert_policy=True, action_space="joint_absolute@1"))
+    assert "policy" not in [spec.name for spec in graph.nodes]
+    bridge = graph.node("piper_sim_bridge").parameters
+    assert bridge["expert_policy"] is True and bridge["expert_action_space"] == "joint_absolute@1"
+    with pytest.raises(ValueError, match="sim profile"):
+        build_graph(GraphOptions(profile="robot", expert_policy=True))
+
+
 class _Recorder:
     """Stands in for a launch action class, keeping its constructor arguments."""
 

@@ -31,6 +31,7 @@ from std_msgs.msg import Bool
 
 from piper_sim_bridge.driver_interface import CommandRejected, joint_state_fields, parse_joint_command
 from piper_sim_bridge.episodes import EpisodeRun, plan_episode
+from piper_sim_bridge.expert_responder import ExpertResponder
 from piper_sim_bridge.lockstep import STREAMS, StampBarrier
 from piper_sim_bridge.ros_conversions import episode_status, image_messages, pose_message
 from piper_sim_bridge.task_suite import load_suite
@@ -89,6 +90,8 @@ class SimBridgeNode(Node):
                              "Comma-separated task chain of the first episode (empty: a random 5-task chain)."))
         seed = declare(self, "episode_seed", 0, "Seed of the first episode.")
         self._enabled = declare(self, "start_enabled", False, "Start with the arm enabled (the real one starts disabled).")
+        expert = declare(self, "expert_policy", False,
+                         "Answer every Observation with the scripted expert's ActionChunk (for demonstrations).")
         if self._mode not in ("realtime", "lockstep"):
             raise NodeConfigError(f"timing_mode must be 'realtime' or 'lockstep', got {self._mode!r}")
         unknown = [s for s in wait_for if s not in STREAMS]
@@ -135,6 +138,7 @@ class SimBridgeNode(Node):
                                  lambda m: self._barrier.note("action_chunk", to_seconds(m.header.stamp)), 10)
         self.create_service(ResetEpisode, STACK.reset_episode_service, self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
+        self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._diagnostics.publish) if expert else None
 
         self._requests: queue.Queue[_ResetRequest] = queue.Queue()
         first = _ResetRequest(tasks, seed, self._variant)
@@ -212,6 +216,8 @@ class SimBridgeNode(Node):
             self._run.start()
             self._episode_id += 1
             self._variant = variant
+            if self._expert is not None:
+                self._expert.new_episode(self._run, self._episode_id)
             self._episode_pub.publish(episode_status(self._run, self._episode_id, self._world.sim_time))
         return True, f"episode {self._episode_id}: {', '.join(spec.tasks)} (seed {seed}, variant {variant})"
 
@@ -308,6 +314,8 @@ class SimBridgeNode(Node):
         cameras = diagnostic_status(ERROR if self._render_error else OK, "sim_bridge: cameras",
                                     self._render_error or "rendering", {"every_ticks": self._camera_every})
         statuses = [sim, commands, cameras]
+        if self._expert is not None:
+            statuses.append(self._expert.status())
         if self._waiting_since is not None and time.monotonic() - self._waiting_since > 1.0:
             statuses.append(diagnostic_status(WARN, "sim_bridge: lock-step", "waiting for the graph",
                                               {"waiting_s": f"{time.monotonic() - self._waiting_since:.1f}"}))

@@ -52,6 +52,10 @@ class GraphOptions:
     scene_variant: str = "A"  # sim only: scene variant of the task suite
     timing_mode: str = "realtime"  # sim only: "realtime", or "lockstep" (as fast as the graph answers)
     record: bool = False  # also start the episode recorder
+    # sim only: the bridge's scripted expert answers observations in place of the policy node
+    # (demonstrations for `ssm-vla collect`), with chunks in this action space
+    expert_policy: bool = False
+    action_space: str = "ee_delta@1"
     bag_dir: str = "bags"  # where the recorder writes
     # AgileX's stock launch remaps the driver's command input to /joint_states; set this when the
     # driver was started that way so the executor's commands reach it.
@@ -70,9 +74,18 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
     nodes: list[NodeSpec] = []
     # In simulation the bridge publishes /clock and everything else runs on sim time.
     sim_time = {"use_sim_time": True} if options.profile == "sim" else {}
+    if options.expert_policy and options.profile != "sim":
+        raise ValueError("the scripted expert policy needs the sim profile: it reads the simulator's state")
     if options.profile == "sim":
-        nodes.append(NodeSpec("piper_sim_bridge", "sim_bridge", "piper_sim_bridge",
-                              {"scene_variant": options.scene_variant, "timing_mode": options.timing_mode}))
+        bridge = {"scene_variant": options.scene_variant, "timing_mode": options.timing_mode}
+        if options.timing_mode == "lockstep":
+            # Sim time waits for every executor command, and for the policy's answer to every frame
+            # (when there is a policy that answers: no checkpoint means no actions).
+            answers = options.expert_policy or bool(options.checkpoint)
+            bridge["lockstep_wait_for"] = "joint_command,action_chunk" if answers else "joint_command"
+        if options.expert_policy:
+            bridge.update(expert_policy=True, expert_action_space=options.action_space)
+        nodes.append(NodeSpec("piper_sim_bridge", "sim_bridge", "piper_sim_bridge", bridge))
     nodes.append(NodeSpec("ssm_vla_policy", "camera_ingest", "camera_ingest", dict(sim_time)))
     executor_remaps: tuple[tuple[str, str], ...] = ()
     if options.profile == "robot" and options.stock_driver_launch:
@@ -82,15 +95,16 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
     nodes.append(NodeSpec("ssm_vla_policy", "executor", "executor", executor_parameters, remappings=executor_remaps))
     if options.record:
         nodes.append(NodeSpec("ssm_vla_policy", "recorder", "recorder", {"output_dir": options.bag_dir, **sim_time}))
-    nodes.append(
-        NodeSpec(
-            "ssm_vla_policy",
-            "policy_node",
-            "policy",
-            {"checkpoint": options.checkpoint, "device": options.device, "instruction": options.instruction,
-             **sim_time},
+    if not options.expert_policy:
+        nodes.append(
+            NodeSpec(
+                "ssm_vla_policy",
+                "policy_node",
+                "policy",
+                {"checkpoint": options.checkpoint, "device": options.device, "instruction": options.instruction,
+                 **sim_time},
+            )
         )
-    )
     return Graph(options.profile, tuple(nodes))
 
 

@@ -1,0 +1,109 @@
+"""The bridge's expert mode over ROS: Observation in, the expert's ActionChunk out.
+
+With `expert_policy:=true` the bridge answers every Observation the way a policy node does
+(subscribe to `observation`, publish `action_chunk` stamped with the observation's stamp), so
+`ssm-vla collect` records demonstrations through the same observation -> chunk -> executor path a
+learned policy uses. Its state (running, finished, failed with the reason) goes on /diagnostics as
+"sim_bridge: expert", published at once when it changes.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from piper_sim_bridge.episodes import EpisodeRun
+from piper_sim_bridge.expert_policy import FAILED, FINISHED, ExpertPolicy
+from ssm_vla.action_space import get_action_space
+from ssm_vla.interface import ARM_JOINT_NAMES, STACK
+from ssm_vla.robot.kinematics import PiperKinematics
+from ssm_vla_msgs.msg import ActionChunk, Observation, StageTiming
+from ssm_vla_policy.node_runtime import ERROR, OK, NodeConfigError, declare, diagnostic_status, to_seconds
+
+DIAGNOSTIC_NAME = "sim_bridge: expert"
+
+
+def arm_positions(state: JointState) -> np.ndarray:
+    """joint1..joint6 of a driver joint state, looked up by name."""
+    index = {name: i for i, name in enumerate(state.name)}
+    missing = [n for n in ARM_JOINT_NAMES if n not in index]
+    if missing:
+        raise ValueError(f"joint state has no {', '.join(missing)}")
+    return np.array([state.position[index[n]] for n in ARM_JOINT_NAMES])
+
+
+class ExpertResponder:
+    def __init__(self, node: Node, lock: threading.RLock, control_hz: float,
+                 publish_diagnostics: Callable[[], None]):
+        self._node = node
+        self._lock = lock
+        self._control_hz = control_hz
+        self._publish_diagnostics = publish_diagnostics
+        space = declare(node, "expert_action_space", "ee_delta@1", "Action space of the expert's chunks.")
+        self._horizon = declare(node, "expert_horizon", 10, "Actions per expert chunk.")
+        period_s = declare(node, "expert_period_s", 0.1, "Time between the rows of an expert chunk (s).")
+        try:
+            self._space = get_action_space(space)
+        except KeyError as exc:
+            raise NodeConfigError(f"expert_action_space: {exc.args[0]}") from None
+        self._period_ticks = round(period_s * control_hz)
+        if self._period_ticks < 1 or abs(self._period_ticks / control_hz - period_s) > 1e-9 or self._horizon < 1:
+            raise NodeConfigError(f"expert_period_s must be a positive multiple of 1/{control_hz:g} s and "
+                                  f"expert_horizon positive; got {period_s} s and {self._horizon}")
+        self._kinematics = PiperKinematics()
+        self._policy: ExpertPolicy | None = None
+        self._start_tick = 0
+        self._episode_id = 0
+        self._answered = 0
+        self._reported_state = ""
+        self._pub = node.create_publisher(ActionChunk, STACK.action_chunk, 10)
+        node.create_subscription(Observation, STACK.observation, self._on_observation, 10)
+
+    def new_episode(self, run: EpisodeRun, episode_id: int) -> None:
+        """Called (under the bridge's lock) after every reset."""
+        self._policy = ExpertPolicy(run, self._space.name, self._horizon, self._period_ticks, self._kinematics)
+        self._start_tick, self._episode_id, self._answered = run.start_tick, episode_id, 0
+        self._publish_diagnostics()
+
+    def _on_observation(self, msg: Observation) -> None:
+        tick = round(to_seconds(msg.header.stamp) * self._control_hz)
+        started = time.perf_counter()
+        with self._lock:
+            policy = self._policy
+            if policy is None or tick < self._start_tick:  # from before the latest reset
+                return
+            try:
+                chunk = policy.chunk(tick, arm_positions(msg.joint_state))
+            except ValueError as exc:
+                self._node.get_logger().error(f"expert: bad observation at {tick / self._control_hz:.3f} s: {exc}")
+                return
+            self._answered += 1
+            state = policy.state
+        out = ActionChunk(action_space=self._space.name, horizon=self._horizon, action_dim=self._space.dim,
+                          actions=chunk.actions.astype(np.float32).ravel().tolist())
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = self._space.frame
+        period_ns = self._period_ticks * round(1e9 / self._control_hz)
+        out.control_period = Duration(sec=period_ns // 1_000_000_000, nanosec=period_ns % 1_000_000_000)
+        out.timing = [StageTiming(stage="scripted_expert", duration_s=time.perf_counter() - started)]
+        self._pub.publish(out)
+        if state != self._reported_state:
+            self._publish_diagnostics()
+
+    def status(self):
+        policy = self._policy
+        if policy is None:
+            return diagnostic_status(OK, DIAGNOSTIC_NAME, "waiting for the first episode")
+        self._reported_state = policy.state
+        values = {"episode": self._episode_id, "subtask": policy.subtask + 1, "chunks": self._answered,
+                  "action_space": self._space.name}
+        if policy.state == FAILED:
+            return diagnostic_status(ERROR, DIAGNOSTIC_NAME, f"failed: {policy.reason}", values)
+        message = "finished" if policy.state == FINISHED else "running"
+        return diagnostic_status(OK, DIAGNOSTIC_NAME, message, values)
