@@ -9,7 +9,7 @@ import pytest
 from cli_helpers import single_json_object, ssm_vla
 
 SUBCOMMANDS = ["doctor", "graph", "launch", "demo", "check-tasks", "bench", "collect", "train", "eval", "dataset"]
-NOT_IN_THIS_RELEASE = ["collect", "train", "eval", "dataset"]
+NOT_IN_THIS_RELEASE = ["collect", "train", "eval"]
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)

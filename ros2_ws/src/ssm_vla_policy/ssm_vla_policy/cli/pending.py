@@ -14,7 +14,6 @@ PENDING = {
     "collect": ("record scripted demonstrations in the sim, one bag per episode", "the data-collection pipeline"),
     "train": ("train Farsighted-LAM or SSM-VLA on a dataset", "the Farsighted-LAM and SSM-VLA training code"),
     "eval": ("closed-loop sim evaluation of a policy: tasks, task chains, success rates", "sim-in-the-loop evaluation"),
-    "dataset": ("inspect and view datasets made from bags", "the bag-to-dataset pipeline"),
 }
 
 

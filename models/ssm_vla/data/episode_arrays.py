@@ -1,0 +1,210 @@
+"""One recorded episode as arrays on the control period: frames, proprio, executed actions, language.
+
+Source: a bag written by the recorder, opened with ssm_vla.data.bags.open_episode. The parts used:
+- `observation` (ssm_vla_msgs/Observation): the synchronised camera set and joint state the policy
+  saw. The episode's steps are the observations resampled onto a grid of `control_period_s`
+  (nearest observation within half a period; a longer gap is an error naming the time).
+- `joint_ctrl_single` (sensor_msgs/JointState): what was commanded, for the gripper column (see below).
+- `episode_status` (ssm_vla_msgs/EpisodeStatus): the episode's id, subtasks and instructions. A bag
+  holds one episode; messages before its first status (the recorder starts just before the reset)
+  are dropped.
+
+Executed actions, in the named action space: action k takes step k to step k+1. The arm part is
+what the arm actually did: the TCP pose (forward kinematics of the measured joints) at step k+1,
+expressed in the space (ee_delta: relative to the measured pose at step k). The gripper column is
+the opening *commanded* at step k+1: a gripper closed on an object measures the object's width, yet
+the action that holds it is "close". The last step's action holds still.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ssm_vla.action_space import actions_from_poses, get_action_space
+from ssm_vla.data.bags import BagError
+from ssm_vla.data.episode_metadata import EpisodeMetadata
+from ssm_vla.interface import (
+    ARM_JOINT_NAMES,
+    DRIVER,
+    DRIVER_JOINT_NAMES,
+    GRIPPER_JOINT_NAME,
+    STACK,
+)
+from ssm_vla.robot.kinematics import PiperKinematics
+
+REQUIRED_TOPICS = (STACK.observation, DRIVER.joint_command, STACK.episode_status)
+DEPTH_SCALE_MM = 1000.0  # depth is stored as uint16 millimetres (0 = no return), as 16UC1 drivers do
+
+
+@dataclass
+class EpisodeArrays:
+    """Arrays of one episode, T steps one control period apart (index 0 = the first observation)."""
+
+    source: str  # the bag directory
+    metadata: EpisodeMetadata
+    control_period_s: float
+    action_space: str
+    time_s: np.ndarray  # (T,) sim/wall seconds of each step's observation
+    rgb: dict[str, np.ndarray]  # camera -> (T, H, W, 3) uint8
+    depth_mm: dict[str, np.ndarray]  # camera -> (T, H, W) uint16 millimetres
+    proprio: np.ndarray  # (T, 7) joint1..joint6 rad, gripper opening m (measured)
+    actions: np.ndarray  # (T, action_dim) executed actions (see the module docstring)
+    instruction: list[str]  # (T,) instruction in force at each step
+    subtask: np.ndarray  # (T,) int: index of the subtask being attempted
+    camera_info: dict[str, dict] = field(default_factory=dict)  # camera -> {"k": 9 floats, "width", "height"}
+
+    @property
+    def length(self) -> int:
+        return len(self.time_s)
+
+
+def _stamp_s(header) -> float:
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def _problem(source: str, topic: str, message: str) -> BagError:
+    return BagError(source, message, topic)
+
+
+def decode_rgb(image, source: str, topic: str) -> np.ndarray:
+    if image.encoding != "rgb8":
+        raise _problem(source, topic, f"colour image encoding {image.encoding!r}, expected 'rgb8'")
+    return _rows(image, 3, source, topic).reshape(image.height, image.width, 3)
+
+
+def decode_depth_mm(image, source: str, topic: str) -> np.ndarray:
+    if image.encoding != "32FC1":
+        raise _problem(source, topic, f"depth image encoding {image.encoding!r}, expected '32FC1' (metres)")
+    metres = _rows(image, 4, source, topic).view(">f4" if image.is_bigendian else "<f4")
+    metres = metres.reshape(image.height, image.width)
+    mm = np.nan_to_num(metres, nan=0.0, posinf=0.0, neginf=0.0) * DEPTH_SCALE_MM
+    return np.clip(np.rint(mm), 0, np.iinfo(np.uint16).max).astype(np.uint16)
+
+
+def _rows(image, bytes_per_pixel: int, source: str, topic: str) -> np.ndarray:
+    """The pixel bytes without row padding, (height, width * bytes_per_pixel) uint8."""
+    data = np.asarray(image.data, dtype=np.uint8)
+    row = image.width * bytes_per_pixel
+    if image.step < row or data.size != image.step * image.height:
+        raise _problem(source, topic, f"{image.encoding} image {image.width}x{image.height} with step {image.step} "
+                                      f"has {data.size} bytes, expected {image.step * image.height}")
+    rows = data.reshape(image.height, image.step)[:, :row]
+    return np.ascontiguousarray(rows)
+
+
+def _joint_vector(state, source: str, topic: str) -> np.ndarray:
+    index = {name: i for i, name in enumerate(state.name)}
+    missing = [n for n in DRIVER_JOINT_NAMES if n not in index]
+    if missing:
+        raise _problem(source, topic, f"joint state without {', '.join(missing)}")
+    values = np.array([state.position[index[n]] for n in DRIVER_JOINT_NAMES], dtype=float)
+    if not np.all(np.isfinite(values)):
+        raise _problem(source, topic, "joint state with NaN/Inf positions")
+    return values
+
+
+def extract_episode(episode, control_period_s: float, action_space: str,
+                    kinematics: PiperKinematics | None = None) -> EpisodeArrays:
+    """The arrays of one opened bag (bag_reader.open_episode), or BagError naming file, topic, problem."""
+    source = str(episode.path)
+    space = get_action_space(action_space)
+    for topic in REQUIRED_TOPICS:
+        info = episode.topics.get(topic)
+        if info is None or info.count == 0:
+            raise BagError(source, "missing or empty: the dataset needs it recorded", topic)
+    observations: list = []
+    commands: list[tuple[float, float]] = []  # (time, commanded gripper opening)
+    statuses: list = []
+    last_stamp: dict[str, float] = {}
+    for topic, _, msg in episode.messages([STACK.observation, DRIVER.joint_command, STACK.episode_status]):
+        stamp = _stamp_s(msg.header)
+        if stamp < last_stamp.get(topic, -np.inf):
+            raise _problem(source, topic, f"stamps go backwards ({stamp:.6f} s after {last_stamp[topic]:.6f} s)")
+        last_stamp[topic] = stamp
+        if topic == STACK.observation:
+            observations.append(msg)
+        elif topic == DRIVER.joint_command:
+            if GRIPPER_JOINT_NAME in msg.name:
+                commands.append((stamp, float(msg.position[list(msg.name).index(GRIPPER_JOINT_NAME)])))
+        else:
+            statuses.append((stamp, msg))
+    episode_id = statuses[-1][1].episode_id
+    start = next(stamp for stamp, s in statuses if s.episode_id == episode_id)
+    statuses = [(t, s) for t, s in statuses if s.episode_id == episode_id]
+    observations = [o for o in observations if _stamp_s(o.header) >= start - 1e-9]
+    if len(observations) < 2:
+        raise _problem(source, STACK.observation, f"{len(observations)} observation(s) in episode {episode_id}: "
+                                                  "too short to make a step")
+    if not commands:
+        raise _problem(source, DRIVER.joint_command, "no command carries the gripper")
+
+    obs_times = np.array([_stamp_s(o.header) for o in observations])
+    grid = np.arange(obs_times[0], obs_times[-1] + 1e-9, control_period_s)
+    nearest = np.clip(np.searchsorted(obs_times, grid), 1, len(obs_times) - 1)
+    nearest = np.where(np.abs(obs_times[nearest - 1] - grid) <= np.abs(obs_times[nearest] - grid), nearest - 1, nearest)
+    gaps = np.abs(obs_times[nearest] - grid) > control_period_s / 2 + 1e-6
+    if gaps.any():
+        at = grid[int(np.argmax(gaps))]
+        raise _problem(source, STACK.observation, f"no observation within {control_period_s / 2:.3f} s of "
+                                                  f"t={at:.3f} s: a gap in the recording")
+    steps = [observations[i] for i in nearest]
+
+    rgb: dict[str, list] = {}
+    depth: dict[str, list] = {}
+    infos: dict[str, dict] = {}
+    proprio = np.empty((len(steps), 7))
+    instructions = []
+    for k, obs in enumerate(steps):
+        names = [c.name for c in obs.cameras]
+        if k and names != list(rgb):
+            raise _problem(source, STACK.observation, f"camera set changed at t={grid[k]:.3f} s: {names}")
+        for frame in obs.cameras:
+            colour = decode_rgb(frame.rgb, source, f"{STACK.observation} ({frame.name} rgb)")
+            metric = decode_depth_mm(frame.depth, source, f"{STACK.observation} ({frame.name} depth)")
+            if colour.shape[:2] != metric.shape:
+                raise _problem(source, STACK.observation, f"{frame.name}: rgb {colour.shape[1]}x{colour.shape[0]} "
+                                                          f"and depth {metric.shape[1]}x{metric.shape[0]} differ")
+            if rgb.get(frame.name) and rgb[frame.name][0].shape != colour.shape:
+                raise _problem(source, STACK.observation, f"{frame.name}: image size changed at t={grid[k]:.3f} s "
+                                                          f"from {rgb[frame.name][0].shape} to {colour.shape}")
+            rgb.setdefault(frame.name, []).append(colour)
+            depth.setdefault(frame.name, []).append(metric)
+            infos.setdefault(frame.name, {"k": [float(v) for v in frame.info.k], "width": int(frame.info.width),
+                                          "height": int(frame.info.height)})
+        proprio[k] = _joint_vector(obs.joint_state, source, STACK.observation)
+        instructions.append(obs.instruction)
+    status_times = np.array([t for t, _ in statuses])
+    status_at = np.clip(np.searchsorted(status_times, grid, side="right") - 1, 0, len(statuses) - 1)
+    subtask = np.array([statuses[i][1].current_subtask for i in status_at], dtype=np.int64)
+    # An observation taken before the instruction reached camera ingest carries none: use the episode's.
+    instructions = [text or statuses[i][1].instruction for text, i in zip(instructions, status_at)]
+
+    kin = kinematics or PiperKinematics()
+    arm = proprio[:, : len(ARM_JOINT_NAMES)]
+    poses = np.array([kin.forward(q) for q in arm])
+    command_times = np.array([t for t, _ in commands])
+    command_values = np.array([v for _, v in commands])
+    next_index = np.minimum(np.arange(len(steps)) + 1, len(steps) - 1)
+    at_next = np.clip(np.searchsorted(command_times, grid[next_index], side="right") - 1, 0, len(commands) - 1)
+    openings = command_values[at_next]
+    openings[-1] = openings[-2] if len(openings) > 1 else openings[-1]
+    if space.kind == "joint_absolute":
+        actions = np.column_stack([arm[next_index], openings])
+    elif space.kind == "ee_delta":
+        actions = np.stack([actions_from_poses(space, poses[j:j + 1], openings[k:k + 1], start_pose=poses[k])[0]
+                            for k, j in enumerate(next_index)])
+    else:
+        actions = actions_from_poses(space, poses[next_index], openings)
+    return EpisodeArrays(
+        source=source, metadata=episode.metadata, control_period_s=control_period_s, action_space=space.name,
+        time_s=grid - grid[0] + (obs_times[0] - start), rgb={c: np.stack(v) for c, v in rgb.items()},
+        depth_mm={c: np.stack(v) for c, v in depth.items()}, proprio=proprio, actions=actions,
+        instruction=instructions, subtask=subtask, camera_info=infos,
+    )
+
+
+def episode_name(path: str | Path) -> str:
+    return Path(path).name
