@@ -35,6 +35,13 @@ def test_a_delta_chunk_moves_the_tool_by_the_deltas():
     assert planned.targets[:, 6] == pytest.approx([0.05] * 5)
 
 
+def test_a_fully_open_gripper_survives_float32_rounding():
+    opening = float(np.float32(DESCRIPTION.gripper_max_opening))  # what an ActionChunk carries
+    assert opening > DESCRIPTION.gripper_max_opening
+    planned = plan(chunk([[0, 0, 0, 0, 0, 0, opening]]))
+    assert planned.targets[0, 6] == DESCRIPTION.gripper_max_opening
+
+
 def test_joint_chunks_pass_straight_through():
     rows = np.tile([*HOME, 0.03], (3, 1))
     rows[:, 0] += [0.01, 0.02, 0.03]

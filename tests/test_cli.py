@@ -9,7 +9,7 @@ import pytest
 from cli_helpers import single_json_object, ssm_vla
 
 SUBCOMMANDS = ["doctor", "graph", "launch", "demo", "check-tasks", "bench", "collect", "train", "eval", "dataset"]
-NOT_IN_THIS_RELEASE = ["collect", "train", "eval"]
+NOT_IN_THIS_RELEASE = ["train", "eval"]
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)
@@ -35,13 +35,6 @@ def test_failure_under_json_is_still_exactly_one_object(command):
     assert done.returncode != 0
     result = single_json_object(done.stdout)
     assert result["ok"] is False and result["error"]
-
-
-@pytest.mark.parametrize("target", ["record", "transport"])
-def test_a_benchmark_not_in_this_release_fails_with_a_one_line_reason(target):
-    done = ssm_vla("bench", target)
-    assert done.returncode == 2
-    assert done.stderr.strip().startswith(f"ssm-vla bench: error: 'bench {target}' is not available")
 
 
 def test_graph_json_is_one_object_describing_the_nodes():

@@ -17,6 +17,8 @@ DRIVER_JOINT_NAMES: tuple[str, ...] = ARM_JOINT_NAMES + (GRIPPER_JOINT_NAME,)
 
 # The camera set: a static scene camera and a camera on the wrist (link6).
 CAMERA_NAMES: tuple[str, ...] = ("scene", "wrist")
+# Encoding of each image stream (CameraFrame.msg): colour 3 x uint8, depth float32 metres.
+CAMERA_ENCODINGS: dict[str, str] = {"rgb": "rgb8", "depth": "32FC1"}
 
 
 @dataclass(frozen=True)
@@ -42,6 +44,8 @@ class StackTopics:
     diagnostics: str = "/diagnostics"  # diagnostic_msgs/DiagnosticArray (absolute, as ROS tools expect)
     set_instruction_service: str = "set_instruction"  # ssm_vla_msgs/srv/SetInstruction
     reset_episode_service: str = "reset_episode"  # ssm_vla_msgs/srv/ResetEpisode
+    start_recording_service: str = "start_recording"  # ssm_vla_msgs/srv/StartRecording (recorder)
+    stop_recording_service: str = "stop_recording"  # ssm_vla_msgs/srv/StopRecording (recorder)
 
 
 DRIVER = DriverTopics()
@@ -65,3 +69,10 @@ def camera_topic(camera: str, stream: str) -> str:
     if stream not in paths:
         raise ValueError(f"unknown camera stream {stream!r}; expected one of {', '.join(paths)}")
     return f"cameras/{camera}/{paths[stream]}"
+
+
+def observation_topic(camera: str, stream: str) -> str:
+    """Topic where camera_ingest republishes one camera's images as they went into the Observation
+    (cropped and resized, rgb8 / 32FC1 metres), for viewers: same layout as camera_topic, under
+    observation/ instead of cameras/."""
+    return "observation/" + camera_topic(camera, stream).removeprefix("cameras/")

@@ -18,6 +18,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EpisodeStatus.msg"
   "srv/SetInstruction.srv"
   "srv/ResetEpisode.srv"
+  "srv/StartRecording.srv"
+  "srv/StopRecording.srv"
   DEPENDENCIES builtin_interfaces std_msgs sensor_msgs geometry_msgs
 )
 

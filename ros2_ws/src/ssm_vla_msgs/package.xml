@@ -3,7 +3,7 @@
 <package format="3">
   <name>ssm_vla_msgs</name>
   <version>0.1.0</version>
-  <description>Messages and services spoken by the SSM-VLA deployment stack: synchronised observations, action chunks, latent action plans, policy status, and the instruction and sim-episode services.</description>
+  <description>Messages and services spoken by the SSM-VLA deployment stack: synchronised observations, action chunks, latent action plans, policy status, and the instruction, sim-episode and recording services.</description>
   <maintainer email="maintainers@ssm-vla.invalid">SSM-VLA maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -24,7 +24,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- Installed with pip, pinned in constraints.txt (no rosdep key, or rosdep's would duplicate the
-       pip build): ssm-vla-models (../../../models), torch, pin, ruckig, rosbags, pybullet,
+       pip build): ssm-vla-models (../../../models), torch, pin, ruckig, rosbags, mcap, pybullet,
        opencv-python-headless, safetensors, tqdm. -->
 
   <test_depend>python3-pytest</test_depend>

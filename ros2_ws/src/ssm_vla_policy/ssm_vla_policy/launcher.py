@@ -11,6 +11,7 @@ import yaml
 from ssm_vla_policy.ament import ensure_ament_prefix_path, find_executable
 from ssm_vla_policy.graph import Graph, parameters_document, ros_arguments
 from ssm_vla_policy.supervisor import ProcessSpec, Supervisor
+from ssm_vla_policy.transport import use_large_message_profile
 
 
 def process_specs(graph: Graph, run_dir: Path, environ: dict[str, str] | None = None) -> list[ProcessSpec]:
@@ -18,6 +19,7 @@ def process_specs(graph: Graph, run_dir: Path, environ: dict[str, str] | None = 
     env = dict(os.environ if environ is None else environ)
     ensure_ament_prefix_path(env)
     env.setdefault("PYTHONUNBUFFERED", "1")
+    use_large_message_profile(env)  # camera frames and Observations over shared memory, unless the user chose
     run_dir.mkdir(parents=True, exist_ok=True)
     params_file = run_dir / "parameters.yaml"
     params_file.write_text(yaml.safe_dump(parameters_document(graph), sort_keys=False), encoding="utf-8")

@@ -17,8 +17,10 @@ TARGETS = {
     "sim": "the PyBullet bridge: lock-step real-time factor, camera and joint-state rates, command latency",
     "executor": "the trajectory executor: command-stream period, cycle compute time, IK success, watchdog hold, "
                 "tracking error in the sim",
-    "record": "bag recording (not in this release: needs the data pipeline)",
-    "transport": "observation latency (not in this release: needs the data pipeline)",
+    "record": "the episode recorder: frames published vs recorded at 2 x RGB-D x 30 Hz (224x224, 480x640), "
+              "recorder CPU, bytes per second",
+    "transport": "observation latency, camera stamp to an Observation subscriber, 2 x RGB-D 480x640 at 30 Hz, "
+                 "with and without the Fast DDS shared-memory profile",
 }
 
 
@@ -340,6 +342,16 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         print("bench executor: command stream and tracking in the sim (real time) ...", file=sys.stderr)
         _bench_executor_in_sim(args, data)
         return CommandResult(data, "\n".join(f"{k:<28} {v}" for k, v in data.items()))
+    if args.target == "transport":
+        from ssm_vla_policy.cli.bench_transport import bench_transport
+
+        data = bench_transport(args.duration, with_default_transports=not args.shm_only)
+        return CommandResult(data, "\n".join(f"{k:<28} {v}" for k, v in data.items()))
+    if args.target == "record":
+        from ssm_vla_policy.cli import bench_record
+
+        data = bench_record.run(args)
+        return CommandResult(data, "\n".join(f"{k:<28} {v}" for k, v in data.items()))
     if args.target != "sim":
         raise CliError(f"'bench {args.target}' is not available in this release: {TARGETS[args.target]}", exit_code=2)
     data = _bench_sim(args)
@@ -354,4 +366,5 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("target", choices=list(TARGETS), help="what to measure")
     parser.add_argument("--duration", type=float, default=5.0, help="measurement window per figure, s (default 5)")
     parser.add_argument("--trials", type=int, default=10, help="command-latency trials (default 10)")
+    parser.add_argument("--shm-only", action="store_true", help="transport: skip the run with default transports")
     parser.set_defaults(handler=_handler)

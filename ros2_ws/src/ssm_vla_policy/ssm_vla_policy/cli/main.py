@@ -6,10 +6,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ssm_vla_policy.cli import bench_commands, dataset_commands, doctor, graph_commands, pending, sim_commands
+from ssm_vla_policy.cli import bench_commands, collect_command, dataset_commands, doctor, graph_commands, pending, sim_commands
 from ssm_vla_policy.cli.output import CliError, CommandResult, json_stdout, write_json
 
-_MODULES = (doctor, graph_commands, sim_commands, bench_commands, dataset_commands, pending)
+_MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, pending)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,6 +17,9 @@ from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics
 
 
+FLOAT32_SLACK_M = 1e-6
+
+
 class ChunkRejected(ValueError):
     """A chunk that must not be executed, with the reason for the log and diagnostics."""
 
@@ -89,10 +92,12 @@ def plan_chunk(
             q = result.q
             targets[i, :6] = q
         targets[:, 6] = actions[:, 6]
-    bad_gripper = np.flatnonzero((targets[:, 6] < 0) | (targets[:, 6] > gripper_max))
+    # Chunks carry float32: 0.07 arrives as 0.0700000003. Within that rounding a value is the limit.
+    bad_gripper = np.flatnonzero((targets[:, 6] < -FLOAT32_SLACK_M) | (targets[:, 6] > gripper_max + FLOAT32_SLACK_M))
     if bad_gripper.size:
         raise ChunkRejected(f"step {int(bad_gripper[0])}: gripper opening {targets[bad_gripper[0], 6]:.4f} m "
                             f"outside [0, {gripper_max}]")
+    targets[:, 6] = np.clip(targets[:, 6], 0.0, gripper_max)
     tcp = np.array([kinematics.forward(t[:6])[:3, 3] for t in targets])
     for i, position in enumerate(tcp):
         problem = workspace_problem(position)

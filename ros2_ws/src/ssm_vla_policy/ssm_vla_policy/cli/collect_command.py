@@ -1,0 +1,150 @@
+"""`ssm-vla collect`: scripted demonstrations in the sim, recorded through the whole graph, one bag each."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+
+from ssm_vla.action_space import ACTION_SPACES, DEFAULT_ACTION_SPACE
+from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla_policy.graph import GraphOptions, build_graph
+
+EXPERT_PERIOD_S = 0.1  # the expert answers every camera frame (10 Hz), like a 10 Hz policy
+
+
+def plan(tasks: list[str], episodes: int, variant: str, seed: int) -> list:
+    """Every episode to collect: `episodes` of each task, seeds seed, seed+1, ... in order."""
+    from piper_sim_bridge.episodes import plan_episode
+    from piper_sim_bridge.task_suite import load_suite
+
+    from ssm_vla_policy.collection import PlannedEpisode
+
+    suite = load_suite()
+    planned = []
+    for i in range(episodes):
+        for task in tasks:
+            s = seed + len(planned)
+            try:
+                spec = plan_episode(suite, [task], s, variant)
+            except (KeyError, ValueError) as exc:
+                raise CliError(str(exc.args[0]) if exc.args else str(exc)) from None
+            planned.append(PlannedEpisode(spec.tasks, s, variant, spec.instructions))
+    return planned
+
+
+def _all_tasks() -> list[str]:
+    from piper_sim_bridge.task_suite import load_suite
+
+    return list(load_suite().tasks)
+
+
+def _handler(args: argparse.Namespace) -> CommandResult:
+    if bool(args.task) == bool(args.all):
+        raise CliError("say which tasks: --task NAME (repeatable) or --all", exit_code=2)
+    if args.episodes < 1:
+        raise CliError("--episodes must be at least 1", exit_code=2)
+    tasks = _all_tasks() if args.all else args.task
+    episodes = plan(tasks, args.episodes, args.variant, args.seed)
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise CliError(f"{out} is not empty: collect into a new directory, bags are never overwritten", exit_code=2)
+    out.mkdir(parents=True, exist_ok=True)
+    options = GraphOptions(profile="sim", timing_mode="lockstep", record=True, bag_dir=str(out.resolve()),
+                           expert_policy=True, action_space=args.action_space, scene_variant=args.variant)
+    graph = build_graph(options)
+
+    from tqdm import tqdm
+
+    from ssm_vla_policy.collection import CollectionError, Collector, collect
+    from ssm_vla_policy.launcher import supervisor_for
+
+    supervisor = supervisor_for(graph, out / "run", echo=sys.stderr if args.verbose else None)
+    stop = threading.Event()
+    result: dict = {}
+    outcomes = []
+    started = time.monotonic()
+
+    def operate() -> None:
+        collector = Collector("scripted_expert", args.action_space, EXPERT_PERIOD_S, stop=stop)
+        bar = tqdm(total=len(episodes), unit="episode", desc="collect", file=sys.stderr, disable=args.json)
+        try:
+            collector.wait_until_ready()
+
+            def progress(outcome) -> None:
+                outcomes.append(outcome)
+                bar.update(1)
+                bar.set_postfix(success=f"{sum(o.success for o in outcomes) / len(outcomes):.2f}",
+                                last=outcome.episode.tasks[0])
+                if not outcome.success:
+                    tqdm.write(f"episode {len(outcomes) - 1} ({', '.join(outcome.episode.tasks)}, seed "
+                               f"{outcome.episode.seed}) failed: {outcome.reason}; kept as {outcome.bag}",
+                               file=sys.stderr)
+
+            collect(episodes, collector, progress)
+        except CollectionError as exc:
+            result["error"] = str(exc)
+        except KeyboardInterrupt:
+            result["error"] = "interrupted"
+        finally:
+            bar.close()
+            collector.close()
+            supervisor.request_stop()
+
+    worker = threading.Thread(target=operate, name="collect", daemon=True)
+    try:
+        supervisor.start()
+    except LookupError as exc:
+        raise CliError(str(exc)) from None
+    worker.start()
+    run = supervisor.run()
+    stop.set()
+    worker.join(30)
+    elapsed = time.monotonic() - started
+    if not run.ok and "error" not in result:
+        result["error"] = run.exits[0].describe().splitlines()[0]
+    per_task: dict[str, dict] = {}
+    for o in outcomes:
+        t = per_task.setdefault(" -> ".join(o.episode.tasks), {"episodes": 0, "successes": 0})
+        t["episodes"] += 1
+        t["successes"] += o.success
+    sim_s = sum(o.sim_s for o in outcomes)
+    summary = {
+        "ok": "error" not in result and len(outcomes) == len(episodes),
+        "out": str(out), "episodes": len(outcomes), "planned": len(episodes),
+        "successes": sum(o.success for o in outcomes),
+        "success_rate": round(sum(o.success for o in outcomes) / len(outcomes), 4) if outcomes else 0.0,
+        "per_task": per_task, "sim_s": round(sim_s, 2), "wall_s": round(elapsed, 2),
+        "real_time_factor": round(sim_s / elapsed, 3) if elapsed else 0.0,
+        "action_space": args.action_space, "variant": args.variant,
+        "bags": [{"bag": o.bag, "tasks": list(o.episode.tasks), "seed": o.episode.seed, "success": o.success,
+                  "reason": o.reason, "messages": o.messages, "sim_s": round(o.sim_s, 2)} for o in outcomes],
+        "logs": str(supervisor.log_dir),
+        **result,
+    }
+    (out / "collect.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    lines = [f"collected {len(outcomes)}/{len(episodes)} episodes into {out}: success rate "
+             f"{summary['success_rate']:.2f}, {sim_s:.0f} s of sim time in {elapsed:.0f} s"]
+    lines += [f"  {task:<32} {t['successes']}/{t['episodes']}" for task, t in per_task.items()]
+    if "error" in result:
+        lines.append(f"stopped early: {result['error']} (logs: {supervisor.log_dir})")
+    return CommandResult(summary, "\n".join(lines), exit_code=0 if summary["ok"] else 1)
+
+
+def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    parser = subparsers.add_parser(
+        "collect", parents=[common], help="record scripted demonstrations in the sim, one bag per episode",
+        description="Run the sim graph in lock-step (bridge with its scripted expert as the policy, camera ingest, "
+                    "executor, recorder) and record one bag per episode. Failed episodes are kept and marked.")
+    parser.add_argument("--task", action="append", default=[], help="task to collect (repeatable)")
+    parser.add_argument("--all", action="store_true", help="every task of the suite")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per task (default 1)")
+    parser.add_argument("--variant", default="A", help="scene variant (A, B, C: training; D: test)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode; the next ones count up")
+    parser.add_argument("--action-space", default=DEFAULT_ACTION_SPACE, choices=sorted(ACTION_SPACES))
+    parser.add_argument("--out", required=True, help="new directory for the bags and collect.json")
+    parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
+    parser.set_defaults(handler=_handler)
