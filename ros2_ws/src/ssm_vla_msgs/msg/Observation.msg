@@ -1,7 +1,9 @@
 # One synchronised observation: everything the policy reads at one control step, and everything a
 # bag needs to replay that step.
 #
-# header.stamp: the reference time the parts were matched against (the joint-state stamp).
+# header.stamp: the reference time the parts were matched against: the camera set's time (the
+# midpoint of the camera stamps; their common stamp for synchronised cameras).
+# camera_ingest matches the nearest joint state to it (docs/OBSERVATIONS.md).
 # header.frame_id: the robot base frame the poses are expressed in ("base_link").
 
 std_msgs/Header header
@@ -21,5 +23,6 @@ geometry_msgs/PoseStamped ee_pose
 # The natural-language instruction in force when the observation was taken (may be empty).
 string instruction
 
-# Largest |part stamp - header.stamp| over all cameras, in seconds: how tightly the parts match.
+# Largest |part stamp - header.stamp| over all cameras and the joint state, in seconds: how
+# tightly the parts match.
 float64 sync_skew_s

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import math
 import os
 import signal
 import subprocess
@@ -36,7 +35,7 @@ WARMUP_S = 2.0  # discovery, first allocations: not part of the figures
 
 
 # -- the helper roles (separate processes) ---------------------------------------------------------
-def _publisher(duration_s: float) -> None:
+def _publisher(duration_s: float, out: str) -> None:
     import numpy as np
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
@@ -70,7 +69,10 @@ def _publisher(duration_s: float) -> None:
         state.header.stamp = to_time(time.time())
         state_pub.publish(state)
 
+    sent: list[float] = []  # the first camera's stamp of every frame set
+
     def publish_frames() -> None:
+        sent.append(time.time())
         for camera in cameras:  # each camera stamps its own capture, just before sending it
             stamp = to_time(time.time())
             for pub, msg in camera:
@@ -83,6 +85,7 @@ def _publisher(duration_s: float) -> None:
     with contextlib.suppress(KeyboardInterrupt):
         while time.monotonic() < deadline and rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
+    Path(out).write_text(json.dumps(sent), encoding="utf-8")
     node.destroy_node()
     rclpy.try_shutdown()
 
@@ -124,7 +127,7 @@ class _Processes:
         self._procs: list[tuple[subprocess.Popen, object]] = []
 
     def start(self, name: str, argv: list[str]) -> subprocess.Popen:
-        log = open(os.path.join(self._log_dir, f"{name}.log"), "w")
+        log = open(os.path.join(self._log_dir, f"{name}.log"), "w")  # noqa: SIM115 (closed in end_all)
         proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=self._env)
         self._procs.append((proc, log))
         return proc
@@ -152,7 +155,7 @@ def _private_domain(env: dict[str, str]):
     lock_dir = Path(tempfile.gettempdir()) / "ssm-vla-ros-domain-locks"
     lock_dir.mkdir(exist_ok=True)
     for domain in range(102, 233):
-        handle = open(lock_dir / f"{domain}.lock", "w")
+        handle = open(lock_dir / f"{domain}.lock", "w")  # noqa: SIM115 (held while the run lasts)
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -189,6 +192,7 @@ def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> 
     tag = "shm" if shm else "default"
     total_s = WARMUP_S + duration_s
     result_file = os.path.join(log_dir, f"observations_{tag}.json")
+    sent_file = os.path.join(log_dir, f"frames_sent_{tag}.json")
     me = [sys.executable, "-m", "ssm_vla_policy.cli.bench_transport"]
     procs = _Processes(log_dir, env)
     try:
@@ -199,7 +203,8 @@ def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> 
         subscriber = procs.start(f"subscriber_{tag}", [*me, "subscriber", "--duration", str(total_s + 2.0),
                                                        "--out", result_file])
         time.sleep(1.5)  # ingest and subscriber up (and discovered) before the first frame
-        publisher = procs.start(f"publisher_{tag}", [*me, "publisher", "--duration", str(total_s)])
+        publisher = procs.start(f"publisher_{tag}", [*me, "publisher", "--duration", str(total_s),
+                                                     "--out", sent_file])
         started = time.time()
         if publisher.wait(total_s + 30.0) != 0:
             raise CliError(f"the synthetic camera publisher failed; see {log_dir}/publisher_{tag}.log")
@@ -213,8 +218,11 @@ def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> 
     # The window: camera stamps from the end of the warm-up to the end of publishing.
     t0, t1 = started + WARMUP_S, started + total_s
     window = [r for r in records if t0 <= r["camera_stamp"] < t1]
-    expected = int((t1 - t0) * CAMERA_HZ)
-    out = {"observations_received": len(window), "observations_expected": expected}
+    # Expected: the frame sets the publisher managed to send in the window (a loaded machine sends
+    # fewer than 30 Hz); both figures are reported.
+    sent = [t for t in json.loads(Path(sent_file).read_text(encoding="utf-8")) if t0 <= t < t1]
+    out = {"observations_received": len(window), "observations_expected": len(sent),
+           "frame_sets_nominal": int((t1 - t0) * CAMERA_HZ)}
     if window:
         import numpy as np
 
@@ -225,7 +233,7 @@ def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> 
                    sync_skew_p50_ms=round(float(np.median([r["skew_s"] for r in window])) * 1000.0, 3),
                    observation_size=f"{window[0]['sizes'][0][0]}x{window[0]['sizes'][0][1]}")
     else:
-        out.update(latency_p50_ms=math.nan, latency_p99_ms=math.nan, latency_max_ms=math.nan)
+        out.update(latency_p50_ms=None, latency_p99_ms=None, latency_max_ms=None)  # nothing arrived
     return out
 
 
@@ -254,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="")
     args = parser.parse_args(argv)
     if args.role == "publisher":
-        _publisher(args.duration)
+        _publisher(args.duration, args.out)
     else:
         _subscriber(args.duration, args.out)
     return 0

@@ -1,0 +1,60 @@
+"""camera_ingest's configuration: one typed dataclass, filled from the node's ROS parameters."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ssm_vla.interface import CAMERA_NAMES
+
+SOURCES = ("topics", "opencv")
+
+
+@dataclass(frozen=True)
+class IngestConfig:
+    cameras: tuple[str, ...] = CAMERA_NAMES
+    # "topics": image topics of camera drivers (sim bridge, RealSense, ...); "opencv": local devices
+    # read with cv2.VideoCapture (plain USB cameras; colour only, so Observations carry no depth).
+    source: str = "topics"
+    # opencv only, one per camera in `cameras` order: a device index ("0") or a path/URL
+    # ("/dev/video2", "rtsp://...", a video file).
+    opencv_devices: tuple[str, ...] = ("0", "1")
+    output_width: int = 224  # the policy's input size; 0 x 0 keeps each camera's own size
+    output_height: int = 224
+    rate_hz: float = 10.0  # at most this many Observations per second
+    slop_s: float = 0.02  # largest |camera stamp - reference| (and rgb-depth gap) accepted
+    max_age_s: float = 0.5  # a stream whose newest stamp is older than this stops Observations
+    frame_buffer: int = 10  # frames kept per stream while waiting for the rest of a set
+    publish_viewer_images: bool = True  # observation/<camera>/... for viewers (only when subscribed)
+
+    def __post_init__(self) -> None:
+        if not self.cameras:
+            raise ValueError("cameras: the camera set is empty")
+        unknown = [c for c in self.cameras if c not in CAMERA_NAMES]
+        if unknown:
+            raise ValueError(f"cameras: unknown camera(s) {unknown}; the camera set is {', '.join(CAMERA_NAMES)}")
+        if len(set(self.cameras)) != len(self.cameras):
+            raise ValueError(f"cameras: names repeat: {list(self.cameras)}")
+        if self.source not in SOURCES:
+            raise ValueError(f"source must be one of {', '.join(SOURCES)}, got {self.source!r}")
+        if self.source == "opencv" and len(self.opencv_devices) != len(self.cameras):
+            raise ValueError(f"opencv_devices needs one device per camera ({len(self.cameras)}: "
+                             f"{', '.join(self.cameras)}), got {list(self.opencv_devices)}")
+        if (self.output_width == 0) != (self.output_height == 0) or self.output_width < 0 or self.output_height < 0:
+            raise ValueError(f"output_width and output_height must both be positive, or both 0 (keep the camera's "
+                             f"size), got {self.output_width}x{self.output_height}")
+        for name in ("rate_hz", "slop_s", "max_age_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.slop_s >= self.max_age_s:
+            raise ValueError(f"slop_s ({self.slop_s}) must be smaller than max_age_s ({self.max_age_s})")
+        if self.frame_buffer < 1:
+            raise ValueError(f"frame_buffer must be at least 1, got {self.frame_buffer}")
+
+    @property
+    def has_depth(self) -> bool:
+        return self.source == "topics"
+
+    @property
+    def output_size(self) -> tuple[int, int] | None:
+        """(width, height), or None to keep each camera's own size."""
+        return (self.output_width, self.output_height) if self.output_width else None

@@ -1,0 +1,118 @@
+"""sensor_msgs/Image bytes to numpy and back, for the encodings camera drivers publish.
+
+Colour: rgb8, bgr8, rgba8, bgra8 and mono8 become an H x W x 3 uint8 RGB array. Depth: 16UC1
+(millimetres, 0 = no return; RealSense and most depth drivers) and 32FC1 (metres; NaN, inf or 0 = no
+return; the sim bridge) become an H x W float32 array in metres with every invalid pixel set to 0,
+so consumers have one invalid marker. Row padding (`step` larger than width x pixel size) and
+big-endian data are honoured. The arrays are views of the message buffer where no conversion is
+needed: decoding costs no copy for rgb8.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+# encoding -> (channels, order of R, G, B in the pixel); mono8 repeats its one channel.
+_COLOR = {"rgb8": (3, (0, 1, 2)), "bgr8": (3, (2, 1, 0)), "rgba8": (4, (0, 1, 2)), "bgra8": (4, (2, 1, 0)),
+          "mono8": (1, (0, 0, 0))}
+# encoding -> (numpy scalar type without byte order, metres per unit)
+_DEPTH = {"16UC1": ("u2", 0.001), "32FC1": ("f4", 1.0)}
+COLOR_ENCODINGS: tuple[str, ...] = tuple(_COLOR)
+DEPTH_ENCODINGS: tuple[str, ...] = tuple(_DEPTH)
+
+
+class ImageLike(Protocol):
+    """The fields of sensor_msgs/Image this module reads."""
+
+    encoding: str
+    height: int
+    width: int
+    step: int
+    is_bigendian: int
+    data: Any  # bytes-like: bytes, array.array('B'), memoryview
+
+
+def _strided(msg: ImageLike, dtype: np.dtype, channels: int, source: str) -> np.ndarray:
+    """A zero-copy (H, W, channels) view of msg.data that skips the row padding."""
+    h, w = int(msg.height), int(msg.width)
+    if h <= 0 or w <= 0:
+        raise ValueError(f"{source}: {msg.encoding} image of {h}x{w} pixels: nothing to decode")
+    row = w * channels * dtype.itemsize
+    step = int(msg.step)
+    if step < row:
+        raise ValueError(f"{source}: step {step} is shorter than one {msg.encoding} row of {w} pixels ({row} bytes)")
+    buffer = memoryview(msg.data).cast("B")
+    if buffer.nbytes != step * h:
+        raise ValueError(f"{source}: {msg.encoding} {h}x{w} with step {step} needs {step * h} bytes, "
+                         f"data has {buffer.nbytes}")
+    return np.ndarray((h, w, channels), dtype=dtype, buffer=buffer,
+                      strides=(step, channels * dtype.itemsize, dtype.itemsize))
+
+
+def decode_color(msg: ImageLike, source: str = "image") -> np.ndarray:
+    """H x W x 3 uint8 RGB. A view of msg.data for rgb8 (read-only); a copy for the other encodings.
+
+    `source` names the topic in errors. Raises ValueError for an encoding that is not a colour one
+    or for data that does not match height, width and step.
+    """
+    if msg.encoding not in _COLOR:
+        raise ValueError(f"{source}: colour encoding {msg.encoding!r} is not supported; expected one of "
+                         f"{', '.join(COLOR_ENCODINGS)}")
+    channels, order = _COLOR[msg.encoding]
+    pixels = _strided(msg, np.dtype(np.uint8), channels, source)
+    if msg.encoding == "rgb8":
+        return pixels
+    return np.ascontiguousarray(pixels[..., list(order)])
+
+
+def decode_depth(msg: ImageLike, source: str = "depth") -> np.ndarray:
+    """H x W float32 metres, a new array; pixels without a valid return are 0.
+
+    16UC1 is read as millimetres, 32FC1 as metres (NaN, +-inf and negative values become 0).
+    """
+    if msg.encoding not in _DEPTH:
+        raise ValueError(f"{source}: depth encoding {msg.encoding!r} is not supported; expected one of "
+                         f"{', '.join(DEPTH_ENCODINGS)} (16UC1 in millimetres, 32FC1 in metres)")
+    kind, metres_per_unit = _DEPTH[msg.encoding]
+    dtype = np.dtype((">" if msg.is_bigendian else "<") + kind)
+    raw = _strided(msg, dtype, 1, source)[..., 0]
+    if kind == "u2":  # integers: 0 is the only invalid value, and it stays 0 when scaled
+        return raw.astype(np.float32) * np.float32(metres_per_unit)
+    depth = raw.astype(np.float32)  # a native-endian copy
+    depth[~(np.isfinite(depth) & (depth > 0))] = 0.0
+    return depth
+
+
+@dataclass(frozen=True)
+class EncodedImage:
+    """Field values for a sensor_msgs/Image (the caller adds the header)."""
+
+    encoding: str
+    height: int
+    width: int
+    step: int
+    data: bytes
+    is_bigendian: int = 0
+
+
+def encode_rgb8(rgb: np.ndarray) -> EncodedImage:
+    """An H x W x 3 uint8 array as rgb8 (tightly packed rows)."""
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb8 needs an H x W x 3 uint8 array, got shape {rgb.shape} of {rgb.dtype}")
+    h, w, _ = rgb.shape
+    return EncodedImage("rgb8", h, w, 3 * w, np.ascontiguousarray(rgb).tobytes())
+
+
+def encode_32fc1(depth: np.ndarray) -> EncodedImage:
+    """An H x W array of metres as little-endian 32FC1. A 0 x 0 array gives the empty image that
+    marks a camera without depth."""
+    if depth.ndim != 2:
+        raise ValueError(f"32FC1 needs an H x W array, got shape {depth.shape}")
+    h, w = depth.shape
+    return EncodedImage("32FC1", h, w, 4 * w, np.ascontiguousarray(depth, dtype="<f4").tobytes())
+
+
+NO_DEPTH = np.zeros((0, 0), dtype=np.float32)  # what a camera without a depth stream carries
