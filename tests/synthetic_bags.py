@@ -98,15 +98,16 @@ def write_episode(path: Path, recipe: Recipe | None = None) -> Path:
     meta = EpisodeMetadata(tasks=[r.task], instructions=[r.instruction], source="scripted_expert", seed=r.seed,
                            variant="A", action_space="ee_delta@1", control_period_s=r.period_s)
     writer = EpisodeBagWriter(path, meta, STORE)
+    # Resolved names, as the recorder writes them (the graph runs in the root namespace).
     topics = {STACK.observation: "ssm_vla_msgs/msg/Observation", DRIVER.joint_command: "sensor_msgs/msg/JointState",
               DRIVER.joint_states: "sensor_msgs/msg/JointState", STACK.episode_status: "ssm_vla_msgs/msg/EpisodeStatus"}
     topics = {k: v for k, v in topics.items() if k not in f.skip_topics}
     for topic, msgtype in topics.items():
-        writer.add_topic(topic, msgtype)
+        writer.add_topic("/" + topic, msgtype)
 
     def put(topic: str, s: float, msg, msgtype: str):
         if topic in topics:
-            writer.write(topic, round(s * 1e9), STORE.serialize_cdr(msg, msgtype))
+            writer.write("/" + topic, round(s * 1e9), STORE.serialize_cdr(msg, msgtype))
 
     status = T["ssm_vla_msgs/msg/EpisodeStatus"]
     put(STACK.episode_status, r.start_s - 0.5, status(header=_header(r.start_s - 0.5), episode_id=6, seed=0, variant="A",

@@ -84,7 +84,7 @@ def test_messages_of_the_previous_episode_are_dropped_and_missing_instructions_f
 
 def test_a_gap_in_the_observations_is_refused_with_its_time(tmp_path):
     write_episode(tmp_path / "gap", Recipe(faults=Faults(skip_observations=(10, 11, 12))))
-    with pytest.raises(BagError, match=r"topic observation: no observation within 0.050 s of t=1"):
+    with pytest.raises(BagError, match=r"topic /observation: no observation within 0.050 s of t=1"):
         extract(tmp_path / "gap")
 
 

@@ -133,3 +133,49 @@ def test_go_home_returns_to_the_home_posture():
     loop.run(5.0)
     assert loop.commands[-1][:6] == pytest.approx(HOME[:6], abs=1e-3)
     assert loop.results[-1].state == State.IDLE
+
+
+def test_opening_the_gripper_fully_never_trips_its_limit():
+    # A 10 Hz policy ramping the opening into the end stop: Ruckig passes the waypoints with velocity.
+    loop = Loop()
+    loop.run(0.05)
+    start = loop.now
+    for _ in range(15):
+        times = loop.now - start + 0.1 * np.arange(1, 11)
+        rows = np.tile(loop.arm, (10, 1))
+        rows[:, 6] = np.minimum(0.03 + 0.12 * times, 0.07)
+        loop.core.on_chunk(loop.now, Chunk(loop.now, "joint_absolute@1", 10, 7, 0.1, rows.ravel()))
+        loop.run(0.1)
+    assert not [r.violations for r in loop.results if r.violations]
+    assert max(c[6] for c in loop.commands) <= loop.core.description.gripper_max_opening
+    assert loop.commands[-1][6] == pytest.approx(0.07, abs=1e-4)
+
+
+def test_an_arm_moved_by_something_else_is_held_where_it_now_is():
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(0.3))
+    loop.run(0.3)
+    loop.arm = np.array([*HOME_ARM_POSITIONS, 0.05])  # teleported home (a sim reset; a push by hand)
+    loop.arm[0] += 0.5
+    loop.run(0.005)
+    result = loop.results[-1]
+    assert [v.rule for v in result.violations] == ["tracking_error"] and "joint1" in result.reason
+    assert result.state == State.HOLDING
+    np.testing.assert_allclose(result.command, loop.arm)  # the new place, not the old plan
+    loop.run(0.2)
+    np.testing.assert_allclose(loop.commands[-1], loop.arm, atol=1e-9)
+
+
+def test_ordinary_tracking_lag_is_not_a_tracking_error():
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(1.0))
+    lagging = []
+    for _ in range(200):  # the pretend arm runs three cycles behind the commands
+        loop.core.on_joint_state(loop.now, (loop.commands[-4] if len(loop.commands) > 4 else HOME))
+        result = loop.core.cycle(loop.now)
+        lagging.append(result)
+        loop.commands.append(result.command.copy())
+        loop.now += DT
+    assert not [r.violations for r in lagging if r.violations]

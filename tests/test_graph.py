@@ -29,7 +29,7 @@ def test_robot_graph_leaves_the_arm_to_the_real_driver():
 
 def test_record_adds_the_recorder_with_its_output_directory():
     graph = build_graph(GraphOptions(profile="robot", record=True, bag_dir="/data/bags"))
-    assert graph.node("recorder").parameters == {"output_dir": "/data/bags"}
+    assert graph.node("recorder").parameters == {"output_dir": "/data/bags", "compression": "zstd"}
 
 
 def test_stock_driver_launch_sends_executor_commands_to_joint_states():

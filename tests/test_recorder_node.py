@@ -7,6 +7,7 @@ import json
 import signal
 
 import pytest
+from rclpy.qos import qos_profile_sensor_data
 from ros_helpers import spin_until, wait_for_node
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from ssm_vla.data import open_episode
@@ -101,6 +102,20 @@ def test_an_episode_is_recorded_between_start_and_stop_with_its_metadata(process
         ["put_ball_in_box"], 11, "B", True, {"note": "test"})
     assert meta.cameras["scene"].width == 8 and meta.cameras["scene"].k[0] == 40.0
     assert stopped.messages_written == sum(t.count for t in episode.topics.values())
+
+
+def test_the_calibration_is_the_recorded_observations_not_the_raw_cameras(processes, ros_node, tmp_path):
+    start_recorder(processes, ros_node, tmp_path)
+    raw = ros_node.create_publisher(CameraInfo, "cameras/scene/color/camera_info", qos_profile_sensor_data)
+    pubs = Publishers(ros_node)
+    for _ in range(20):  # the driver's full-size calibration; camera ingest resizes to 8x6
+        raw.publish(CameraInfo(width=128, height=128, k=[100.0, 0, 64, 0, 100.0, 64, 0, 0, 1]))
+        spin_until(ros_node, lambda: False, 0.02)
+    assert call(ros_node, StartRecording, "start_recording", start_request()).success
+    pubs.publish(20)
+    stopped = call(ros_node, StopRecording, "stop_recording", StopRecording.Request())
+    calibration = open_episode(stopped.bag_path).metadata.cameras["scene"]
+    assert (calibration.width, calibration.height, calibration.k[0]) == (8, 6, 40.0)
 
 
 def test_bags_are_named_by_episode_number_task_and_seed(processes, ros_node, tmp_path):

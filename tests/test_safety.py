@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-
 from ssm_vla.config import ConfigError
 from ssm_vla.robot.description import (
     FIRMWARE_MAX_JOINT_ACCELERATION,
@@ -28,6 +27,7 @@ from ssm_vla_policy.execution.safety import (
     check_gripper,
     check_joint_limits,
     check_step,
+    check_tracking,
     check_velocity,
     check_workspace,
     classify,
@@ -336,3 +336,14 @@ def test_stale_chunks_and_joint_states_hold_with_their_own_timeouts():
 def test_a_dry_run_layer_checks_everything_but_sends_no_command():
     layer = SafetyLayer(SafetyConfig(dry_run=True))
     assert layer.check_command(*safe_command()) == [] and not layer.sends_commands
+
+
+def test_a_lagging_arm_passes_the_tracking_check():
+    assert check_tracking(np.zeros(6), np.full(6, 0.05), 0.2) is None
+
+
+def test_an_arm_far_from_its_command_fails_the_tracking_check_naming_the_joint():
+    measured = np.zeros(6)
+    measured[3] = 0.5
+    violation = check_tracking(measured, np.zeros(6), 0.2)
+    assert violation.rule == "tracking_error" and violation.detail.startswith("joint4 is 0.500 rad")

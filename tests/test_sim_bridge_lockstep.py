@@ -6,6 +6,7 @@ import time
 
 import pytest
 from sensor_msgs.msg import JointState
+from ssm_vla_msgs.srv import ResetEpisode
 
 from ros_helpers import spin_until
 from bridge_helpers import Watch, stamp_of, start_bridge
@@ -28,6 +29,20 @@ def test_lock_step_time_advances_only_when_the_awaited_command_arrives(processes
         assert spin_until(ros_node, lambda sent=answer: stamp_of(watch.states[-1]) > stamp_of(sent), 10)
         watch.spin(0.3)
         assert stamp_of(watch.states[-1]) == pytest.approx(stuck + step * 0.005, abs=1e-6)  # one tick per answer
+
+
+def test_a_reset_while_lock_step_waits_moves_on_to_the_new_episode(processes, ros_node):
+    # Waiting for the tick's command when the reset comes: the old tick's chunk must not be awaited,
+    # since a policy answers only observations of the new episode.
+    start_bridge(processes, "reset_bridge", timing_mode="lockstep", lockstep_wait_for="joint_command,action_chunk",
+                 start_enabled=True)
+    watch = Watch(ros_node)
+    assert spin_until(ros_node, lambda: bool(watch.states), 40)
+    stuck = stamp_of(watch.states[-1])
+    assert spin_until(ros_node, watch.reset_client.service_is_ready, 20)
+    future = watch.reset_client.call_async(ResetEpisode.Request(tasks=["open_drawer"], seed=1, variant="A"))
+    assert spin_until(ros_node, future.done, 30) and future.result().success
+    assert spin_until(ros_node, lambda: stamp_of(watch.states[-1]) > stuck, 10)
 
 
 def test_free_running_lock_step_moves_sim_time_on_by_itself(processes, ros_node):

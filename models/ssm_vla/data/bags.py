@@ -611,8 +611,12 @@ def _stamp_ns(header: Any) -> int:
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
-def check_episode(episode: Episode, required_topics: Iterable[str] = ()) -> list[BagError]:
+def check_episode(episode: Episode, required_topics: Iterable[str] = (),
+                  topics: Iterable[str] | None = None) -> list[BagError]:
     """Every problem that makes the episode unusable for training (empty list: good).
+
+    `topics`: the topics to check (default: all). A training pipeline checks what it reads; a topic
+    with several publishers on different clocks (/diagnostics) has no meaningful stamp order.
 
     Checks: required topics present with messages; images (standalone camera topics and the cameras
     of Observation messages) with the stack's encodings, data matching their size, depth registered
@@ -640,7 +644,8 @@ def check_episode(episode: Episode, required_topics: Iterable[str] = ()) -> list
                          f"{size[0]}x{size[1]} vs {c.width}x{c.height} in the metadata {at}")
 
     try:
-        for topic, stamp, msg in episode.messages():
+        checked = None if topics is None else [t for t in topics if t in episode.topics]
+        for topic, stamp, msg in episode.messages(checked):
             first_ns = stamp if first_ns is None else first_ns
             at = f"at t={(stamp - first_ns) / 1e9:.3f} s"
             if topic in last_receive and stamp < last_receive[topic]:

@@ -32,8 +32,8 @@ from tqdm import tqdm
 
 from ssm_vla.action_space import DEFAULT_ACTION_SPACE, get_action_space
 from ssm_vla.config import from_mapping
-from ssm_vla.data.bags import BagError, open_episodes
-from ssm_vla.data.episode_arrays import REQUIRED_TOPICS, EpisodeArrays, extract_episode
+from ssm_vla.data.bags import BagError, check_episode, open_episode
+from ssm_vla.data.episode_arrays import REQUIRED_TOPICS, EpisodeArrays, extract_episode, resolve_topic
 
 FORMAT = "ssm_vla.dataset"
 FORMAT_VERSION = 1
@@ -85,14 +85,19 @@ def build_dataset(bag_paths: list[Path], out: str | Path, config: DatasetConfig 
     if (out / INDEX).exists():
         raise DatasetError(f"{out}: already holds a dataset ({INDEX}); choose another directory")
     (out / "episodes").mkdir(parents=True, exist_ok=True)
-    opened = open_episodes(bag_paths, required_topics=REQUIRED_TOPICS)
-    refused = [str(error) for error in opened.rejected]
+    refused: list[str] = []
     entries: list[dict[str, Any]] = []
     numeric: list[tuple[np.ndarray, np.ndarray]] = []  # (actions, proprio) per episode, for the statistics
     camera_info: dict = {}
     cameras: dict[str, list[int]] | None = None
-    for episode in tqdm(opened.good, desc="bags -> dataset", unit="episode", disable=not progress):
+    for path in tqdm(bag_paths, desc="bags -> dataset", unit="bag", disable=not progress):
         try:
+            episode = open_episode(path)
+            required = [resolve_topic(episode.topics, t, str(path)) for t in REQUIRED_TOPICS]
+            problems = check_episode(episode, required, topics=required)
+            if problems:
+                refused.extend(str(p) for p in problems)
+                continue
             arrays = extract_episode(episode, config.control_period_s, config.action_space)
         except BagError as exc:
             refused.append(str(exc))

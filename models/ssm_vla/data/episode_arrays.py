@@ -35,7 +35,21 @@ from ssm_vla.interface import (
 )
 from ssm_vla.robot.kinematics import PiperKinematics
 
-REQUIRED_TOPICS = (STACK.observation, DRIVER.joint_command, STACK.episode_status)
+REQUIRED_TOPICS = (STACK.observation, DRIVER.joint_command, STACK.episode_status)  # as the stack names them
+
+
+def resolve_topic(bag_topics, name: str, source: str) -> str:
+    """The bag's name for one of the stack's (relative) topics: "/observation", or "/robot1/observation"
+    when the graph ran in a namespace. BagError when it is missing or ambiguous."""
+    if name in bag_topics:
+        return name
+    matches = [t for t in bag_topics if t == "/" + name or t.endswith("/" + name)]
+    if len(matches) == 1:
+        return matches[0]
+    if not matches:
+        raise BagError(source, f"missing: not recorded (the bag has {', '.join(sorted(bag_topics)) or 'no topics'})",
+                       name)
+    raise BagError(source, f"ambiguous: recorded as {', '.join(sorted(matches))}", name)
 DEPTH_SCALE_MM = 1000.0  # depth is stored as uint16 millimetres (0 = no return), as 16UC1 drivers do
 
 
@@ -111,22 +125,23 @@ def extract_episode(episode, control_period_s: float, action_space: str,
     """The arrays of one opened bag (bag_reader.open_episode), or BagError naming file, topic, problem."""
     source = str(episode.path)
     space = get_action_space(action_space)
-    for topic in REQUIRED_TOPICS:
-        info = episode.topics.get(topic)
-        if info is None or info.count == 0:
-            raise BagError(source, "missing or empty: the dataset needs it recorded", topic)
+    observation_topic, command_topic, status_topic = (resolve_topic(episode.topics, t, source)
+                                                       for t in REQUIRED_TOPICS)
+    for topic in (observation_topic, command_topic, status_topic):
+        if episode.topics[topic].count == 0:
+            raise BagError(source, "has no messages: the dataset needs it", topic)
     observations: list = []
     commands: list[tuple[float, float]] = []  # (time, commanded gripper opening)
     statuses: list = []
     last_stamp: dict[str, float] = {}
-    for topic, _, msg in episode.messages([STACK.observation, DRIVER.joint_command, STACK.episode_status]):
+    for topic, _, msg in episode.messages([observation_topic, command_topic, status_topic]):
         stamp = _stamp_s(msg.header)
         if stamp < last_stamp.get(topic, -np.inf):
             raise _problem(source, topic, f"stamps go backwards ({stamp:.6f} s after {last_stamp[topic]:.6f} s)")
         last_stamp[topic] = stamp
-        if topic == STACK.observation:
+        if topic == observation_topic:
             observations.append(msg)
-        elif topic == DRIVER.joint_command:
+        elif topic == command_topic:
             if GRIPPER_JOINT_NAME in msg.name:
                 commands.append((stamp, float(msg.position[list(msg.name).index(GRIPPER_JOINT_NAME)])))
         else:
@@ -136,10 +151,10 @@ def extract_episode(episode, control_period_s: float, action_space: str,
     statuses = [(t, s) for t, s in statuses if s.episode_id == episode_id]
     observations = [o for o in observations if _stamp_s(o.header) >= start - 1e-9]
     if len(observations) < 2:
-        raise _problem(source, STACK.observation, f"{len(observations)} observation(s) in episode {episode_id}: "
+        raise _problem(source, observation_topic, f"{len(observations)} observation(s) in episode {episode_id}: "
                                                   "too short to make a step")
     if not commands:
-        raise _problem(source, DRIVER.joint_command, "no command carries the gripper")
+        raise _problem(source, command_topic, "no command carries the gripper")
 
     obs_times = np.array([_stamp_s(o.header) for o in observations])
     grid = np.arange(obs_times[0], obs_times[-1] + 1e-9, control_period_s)
@@ -148,7 +163,7 @@ def extract_episode(episode, control_period_s: float, action_space: str,
     gaps = np.abs(obs_times[nearest] - grid) > control_period_s / 2 + 1e-6
     if gaps.any():
         at = grid[int(np.argmax(gaps))]
-        raise _problem(source, STACK.observation, f"no observation within {control_period_s / 2:.3f} s of "
+        raise _problem(source, observation_topic, f"no observation within {control_period_s / 2:.3f} s of "
                                                   f"t={at:.3f} s: a gap in the recording")
     steps = [observations[i] for i in nearest]
 
@@ -160,21 +175,21 @@ def extract_episode(episode, control_period_s: float, action_space: str,
     for k, obs in enumerate(steps):
         names = [c.name for c in obs.cameras]
         if k and names != list(rgb):
-            raise _problem(source, STACK.observation, f"camera set changed at t={grid[k]:.3f} s: {names}")
+            raise _problem(source, observation_topic, f"camera set changed at t={grid[k]:.3f} s: {names}")
         for frame in obs.cameras:
-            colour = decode_rgb(frame.rgb, source, f"{STACK.observation} ({frame.name} rgb)")
-            metric = decode_depth_mm(frame.depth, source, f"{STACK.observation} ({frame.name} depth)")
+            colour = decode_rgb(frame.rgb, source, f"{observation_topic} ({frame.name} rgb)")
+            metric = decode_depth_mm(frame.depth, source, f"{observation_topic} ({frame.name} depth)")
             if colour.shape[:2] != metric.shape:
-                raise _problem(source, STACK.observation, f"{frame.name}: rgb {colour.shape[1]}x{colour.shape[0]} "
+                raise _problem(source, observation_topic, f"{frame.name}: rgb {colour.shape[1]}x{colour.shape[0]} "
                                                           f"and depth {metric.shape[1]}x{metric.shape[0]} differ")
             if rgb.get(frame.name) and rgb[frame.name][0].shape != colour.shape:
-                raise _problem(source, STACK.observation, f"{frame.name}: image size changed at t={grid[k]:.3f} s "
+                raise _problem(source, observation_topic, f"{frame.name}: image size changed at t={grid[k]:.3f} s "
                                                           f"from {rgb[frame.name][0].shape} to {colour.shape}")
             rgb.setdefault(frame.name, []).append(colour)
             depth.setdefault(frame.name, []).append(metric)
             infos.setdefault(frame.name, {"k": [float(v) for v in frame.info.k], "width": int(frame.info.width),
                                           "height": int(frame.info.height)})
-        proprio[k] = _joint_vector(obs.joint_state, source, STACK.observation)
+        proprio[k] = _joint_vector(obs.joint_state, source, observation_topic)
         instructions.append(obs.instruction)
     status_times = np.array([t for t, _ in statuses])
     status_at = np.clip(np.searchsorted(status_times, grid, side="right") - 1, 0, len(statuses) - 1)

@@ -154,11 +154,13 @@ class SimBridgeNode(Node):
     # -- inputs ----------------------------------------------------------------------------------
     def _on_enable(self, msg: Bool) -> None:
         with self._lock:
+            changed = bool(msg.data) != self._enabled
             if msg.data and not self._enabled:
                 state = self._world.robot_state()  # hold where the arm is, as the real arm does
                 self._world.command(JointTarget(state.arm_positions, self._world.target.gripper))
             self._enabled = bool(msg.data)
-        self.get_logger().info(f"arm {'enabled' if msg.data else 'disabled (holding position)'}")
+        if changed:  # the executor repeats its enable request; say it once
+            self.get_logger().info(f"arm {'enabled' if msg.data else 'disabled (holding position)'}")
 
     def _on_command(self, msg: JointState) -> None:
         try:
@@ -242,6 +244,8 @@ class SimBridgeNode(Node):
                         return
                     raise
             for stream in self._wait_for:
+                if self._world.sim_time != now_s:  # a reset during the last wait: this tick is gone
+                    break
                 if stream == "joint_command" or frame:
                     self._await(stream, now_s)
             with self._lock:

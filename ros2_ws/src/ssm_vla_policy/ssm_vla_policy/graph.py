@@ -57,6 +57,9 @@ class GraphOptions:
     expert_policy: bool = False
     action_space: str = "ee_delta@1"
     bag_dir: str = "bags"  # where the recorder writes
+    # mcap chunk compression of the bags: rendered and real camera images shrink 5-10x with zstd
+    # at a few ms per MB (docs/RECORDING.md)
+    bag_compression: str = "zstd"
     # AgileX's stock launch remaps the driver's command input to /joint_states; set this when the
     # driver was started that way so the executor's commands reach it.
     stock_driver_launch: bool = False
@@ -94,7 +97,8 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
     executor_parameters = {**sim_time, "auto_enable": True} if options.profile == "sim" else {}
     nodes.append(NodeSpec("ssm_vla_policy", "executor", "executor", executor_parameters, remappings=executor_remaps))
     if options.record:
-        nodes.append(NodeSpec("ssm_vla_policy", "recorder", "recorder", {"output_dir": options.bag_dir, **sim_time}))
+        recorder = {"output_dir": options.bag_dir, "compression": options.bag_compression, **sim_time}
+        nodes.append(NodeSpec("ssm_vla_policy", "recorder", "recorder", recorder))
     if not options.expert_policy:
         nodes.append(
             NodeSpec(

@@ -47,6 +47,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         raise CliError("say which tasks: --task NAME (repeatable) or --all", exit_code=2)
     if args.episodes < 1:
         raise CliError("--episodes must be at least 1", exit_code=2)
+    if not args.time_limit > 0:
+        raise CliError("--time-limit must be positive", exit_code=2)
     tasks = _all_tasks() if args.all else args.task
     episodes = plan(tasks, args.episodes, args.variant, args.seed)
     out = Path(args.out)
@@ -59,7 +61,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
 
     from tqdm import tqdm
 
-    from ssm_vla_policy.collection import CollectionError, Collector, collect
+    from ssm_vla_policy.collection import CollectionError, CollectLimits, Collector, collect
     from ssm_vla_policy.launcher import supervisor_for
 
     supervisor = supervisor_for(graph, out / "run", echo=sys.stderr if args.verbose else None)
@@ -69,7 +71,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     started = time.monotonic()
 
     def operate() -> None:
-        collector = Collector("scripted_expert", args.action_space, EXPERT_PERIOD_S, stop=stop)
+        limits = CollectLimits(sim_s_per_task=args.time_limit)
+        collector = Collector("scripted_expert", args.action_space, EXPERT_PERIOD_S, limits, stop=stop)
         bar = tqdm(total=len(episodes), unit="episode", desc="collect", file=sys.stderr, disable=args.json)
         try:
             collector.wait_until_ready()
@@ -145,6 +148,8 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--variant", default="A", help="scene variant (A, B, C: training; D: test)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode; the next ones count up")
     parser.add_argument("--action-space", default=DEFAULT_ACTION_SPACE, choices=sorted(ACTION_SPACES))
+    parser.add_argument("--time-limit", type=float, default=30.0,
+                        help="sim seconds per task before an episode counts as failed (default 30)")
     parser.add_argument("--out", required=True, help="new directory for the bags and collect.json")
     parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
     parser.set_defaults(handler=_handler)

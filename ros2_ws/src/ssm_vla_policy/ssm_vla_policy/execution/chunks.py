@@ -11,11 +11,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
 from ssm_vla.action_space import ActionSpace, get_action_space, tcp_poses, validate_actions
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics
-
 
 FLOAT32_SLACK_M = 1e-6
 

@@ -14,11 +14,18 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, RobotDescription, load_description
 from ssm_vla.robot.kinematics import PiperKinematics
+
 from ssm_vla_policy.execution.chunks import Chunk, ChunkRejected, PlannedChunk, check_timing, plan_chunk
-from ssm_vla_policy.execution.safety import Action, SafetyConfig, SafetyLayer, Violation, check_workspace
+from ssm_vla_policy.execution.safety import (
+    Action,
+    SafetyConfig,
+    SafetyLayer,
+    Violation,
+    check_tracking,
+    check_workspace,
+)
 from ssm_vla_policy.execution.trajectory import (
     CONTROL_PERIOD_S,
     ChunkAggregator,
@@ -143,6 +150,8 @@ class ExecutorCore:
 
     # -- the cycle ----------------------------------------------------------------------------
     def cycle(self, now_s: float) -> CycleResult:
+        reason = ""
+        noted: list[Violation] = []  # handled here (not by the command rules), reported with the result
         measured = self.measured()
         if measured is None:
             return CycleResult(State.WAITING_FOR_STATE, None, reason="no joint state received yet")
@@ -153,14 +162,22 @@ class ExecutorCore:
             self._drop_chunks()
             self.state = State.NO_STATE
             return CycleResult(State.NO_STATE, None, [stale], stale.detail)
+        if not self._needs_reset:
+            drift = check_tracking(measured[:6], self._sent[-1][:6], self.config.safety.max_tracking_error_rad)
+            if drift is not None:  # moved by something else: plan again from where the arm is, and hold
+                self._count([drift])
+                self._drop_chunks()
+                self._needs_reset = True
+                self.counters.holds += 1
+                reason = drift.detail
+                noted.append(drift)
         if self._needs_reset:
             self.trajectory.reset(measured)
             self._sent.clear()
             self._sent.extend([measured.copy(), measured.copy()])
             self._needs_reset = False
-            self.state = State.IDLE
+            self.state = State.HOLDING if reason else State.IDLE
 
-        reason = ""
         if self.safety.estop.active:
             self._stop(State.ESTOP)
             reason = f"e-stop: {self.safety.estop.reason}"
@@ -182,6 +199,9 @@ class ExecutorCore:
             sample = self.trajectory.step()
             reason = f"trajectory error, holding: {exc}"
         command = np.asarray(sample.position, dtype=float)
+        # Ruckig passes through waypoints with velocity, so the opening may overshoot a target at
+        # the gripper's end stop by a fraction of a millimetre; the stop is where the fingers end up.
+        command[6] = min(max(command[6], 0.0), self.description.gripper_max_opening)
         if self.state == State.HOMING and sample.finished:
             self.state = State.IDLE
         violations = self.safety.check_command(self._sent[0][:6], self._sent[1][:6], command[:6], command[6],
@@ -196,7 +216,7 @@ class ExecutorCore:
             command = held
             reason = "; ".join(str(v) for v in violations) or reason
         self._sent.append(command.copy())
-        return CycleResult(self.state, command if self.safety.sends_commands else None, violations, reason)
+        return CycleResult(self.state, command if self.safety.sends_commands else None, noted + violations, reason)
 
     # -- helpers ------------------------------------------------------------------------------
     def _follow(self, now_s: float) -> None:

@@ -39,7 +39,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from ssm_vla.config import ConfigError, from_mapping
 from ssm_vla.interface import ARM_JOINT_NAMES
 from ssm_vla.robot.description import (
@@ -59,6 +58,7 @@ STEP = "step"
 WORKSPACE = "workspace"
 CHUNK_TIMEOUT = "action_chunk_timeout"
 STATE_TIMEOUT = "joint_state_timeout"
+TRACKING = "tracking_error"
 
 # A trajectory timed exactly at a limit must not be rejected for the last bits of float rounding.
 _ROUNDING = 1e-9
@@ -169,6 +169,16 @@ def check_step(previous_q, q, max_step_rad: float, names: Sequence[str] = ARM_JO
         if not step <= max_step_rad * (1.0 + _ROUNDING)
     ]
     return Violation(STEP, "; ".join(breaches)) if breaches else None
+
+
+def check_tracking(measured_q, commanded_q, max_error_rad: float,
+                   names: Sequence[str] = ARM_JOINT_NAMES) -> Violation | None:
+    """The measured arm within max_error_rad of the last command: otherwise something else moved it
+    (a hand, a collision, the driver's own e-stop, a simulator reset) and the plan no longer fits."""
+    errors = np.abs(_arm(measured_q) - _arm(commanded_q))
+    breaches = [f"{name} is {error:.3f} rad from its command (limit {max_error_rad:.3f})"
+                for name, error in zip(names, errors, strict=True) if not error <= max_error_rad]
+    return Violation(TRACKING, "; ".join(breaches)) if breaches else None
 
 
 @dataclass(frozen=True)
@@ -295,6 +305,8 @@ class SafetyConfig:
     # At the driver's 200 Hz the firmware's 3 rad/s moves a joint 0.015 rad per command: 0.05 rad
     # leaves room for a slower command rate and still catches any IK branch flip.
     max_step_rad: float = 0.05
+    # Tracking lags a command by well under 0.05 rad at full speed; four times that is not lag.
+    max_tracking_error_rad: float = 0.2
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     chunk_timeout_s: float = 0.5  # action chunks
     state_timeout_s: float = 0.05  # joint states: 10 driver cycles at 200 Hz
@@ -305,7 +317,7 @@ class SafetyConfig:
             raise ConfigError(f"safety joint_margin_rad must be >= 0, got {self.joint_margin_rad}")
         if not 0 < self.velocity_scale <= 1:
             raise ConfigError(f"safety velocity_scale must be in (0, 1], got {self.velocity_scale}")
-        for name in ("max_step_rad", "chunk_timeout_s", "state_timeout_s"):
+        for name in ("max_step_rad", "max_tracking_error_rad", "chunk_timeout_s", "state_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"safety {name} must be > 0, got {getattr(self, name)}")
 

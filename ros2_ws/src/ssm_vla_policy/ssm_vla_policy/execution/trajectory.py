@@ -17,7 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import ruckig
-
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.description import (
     FIRMWARE_MAX_JOINT_ACCELERATION,

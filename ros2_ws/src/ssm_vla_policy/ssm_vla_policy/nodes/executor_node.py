@@ -52,6 +52,9 @@ class ExecutorNode(Node):
                                           "Fraction (0..1] of the firmware/URDF joint speed limits."),
                 "max_step_rad": declare(self, "max_step_rad", safety_defaults.max_step_rad,
                                         "Largest joint change (rad) allowed in one 5 ms command."),
+                "max_tracking_error_rad": declare(
+                    self, "max_tracking_error_rad", safety_defaults.max_tracking_error_rad,
+                    "Measured arm this far (rad) from its command: moved by something else; hold where it is."),
                 "workspace": {"x": tuple(declare(self, "workspace_x", list(box.x), "TCP x range (m, base_link).")),
                               "y": tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link).")),
                               "z_min": declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m): the table."),

@@ -127,6 +127,7 @@ class RecorderNode(Node):
                                          ReliabilityPolicy.BEST_EFFORT, 5))
         self._writer: EpisodeBagWriter | None = None
         self._cameras: dict[str, CameraCalibration] = {}
+        self._calibrated_by_observation = False
         self._last_bag = ""
         self._last_error = ""
         self._rate = (time.monotonic(), 0, 0)  # (when, messages, bytes) at the last diagnostics
@@ -177,11 +178,13 @@ class RecorderNode(Node):
         if writer is None:
             return
         writer.write(self._resolved[name], self.get_clock().now().nanoseconds, data)
-        if name == STACK.observation and not self._cameras:
-            # Calibration from the observation itself when no camera_info arrived: one decode per episode.
+        if name == STACK.observation and not self._calibrated_by_observation:
+            # The observation's images are what the bag holds (resized or cropped by camera ingest), so
+            # its calibration wins over the raw camera_info: one decode per episode.
             self._cameras = {frame.name: calibration(frame.info)
                              for frame in deserialize_message(data, Observation).cameras}
             writer.metadata.cameras = dict(self._cameras)
+            self._calibrated_by_observation = True
 
     def _on_timer(self) -> None:
         if self._writer is not None:
@@ -227,6 +230,7 @@ class RecorderNode(Node):
             return response
         self._cameras = {c: calibration(info) for c, info in self._infos.items()}
         writer.metadata.cameras = dict(self._cameras)
+        self._calibrated_by_observation = False
         self._writer = writer
         self._last_error = ""
         self.get_logger().info(f"recording {path}")
