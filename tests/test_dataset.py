@@ -233,3 +233,17 @@ def test_dataset_build_from_the_command_line_reports_refused_bags(bags, tmp_path
 def test_viewing_a_missing_episode_names_it(dataset, tmp_path):
     result = ssm_vla("dataset", "view", str(dataset.root), "--episode", "9", "--out", str(tmp_path / "x.png"))
     assert result.returncode == 1 and "no episode 9" in result.stderr
+
+
+def test_a_bag_whose_recorder_was_killed_gives_the_episode_up_to_its_last_flush(tmp_path):
+    write_episode(tmp_path / "bags" / "killed", Recipe(steps=60, size=(64, 64)))
+    bag = tmp_path / "bags" / "killed"
+    mcap = bag / "killed.mcap"
+    mcap.write_bytes(mcap.read_bytes()[: int(mcap.stat().st_size * 0.6)])  # what a SIGKILL leaves
+    (bag / "metadata.yaml").unlink()
+    sidecar = json.loads((bag / "episode.json").read_text())
+    (bag / "episode.json").write_text(json.dumps(sidecar | {"state": "recording"}))
+    report = build_dataset(find_bags(tmp_path / "bags"), tmp_path / "ds", progress=False)
+    entry = Dataset(tmp_path / "ds").episodes[0]
+    assert report.episodes == 1 and entry["bag_state"] == "interrupted"
+    assert 10 < entry["length"] < 60
