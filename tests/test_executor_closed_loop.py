@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -196,3 +199,31 @@ def test_a_short_sequence_of_chunks_picks_up_the_pink_ball(processes, ros_node):
     assert tcp_of(final)[2] == pytest.approx(0.10, abs=0.01)
     assert final.position[6] > 0.05  # the fingers closed on the 6 cm ball, not on air
     assert np.median(errors) < 0.02
+
+
+def test_when_the_policy_dies_mid_motion_the_arm_decelerates_within_its_limits_and_holds(processes, ros_node):
+    start_bridge(processes, "orphan_bridge", timing_mode="realtime")
+    processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"])
+    commands: list[JointState] = []
+    ros_node.create_subscription(JointState, "joint_ctrl_single", commands.append, 200)
+    assert spin_until(ros_node, lambda: len(commands) > 50, 60)
+    policy = processes.start([sys.executable, str(Path(__file__).with_name("chunk_streamer.py")), "0.8"])
+
+    def joint1_speed(window) -> float:
+        q = [c.position[0] for c in window]
+        return (q[-1] - q[0]) / (stamp_of(window[-1]) - stamp_of(window[0]))
+
+    assert spin_until(ros_node, lambda: len(commands) > 20 and joint1_speed(commands[-20:]) > 0.6, 30), \
+        "the streamed motion never got going"
+    spin_until(ros_node, lambda: False, 0.5)
+    policy.kill()  # no goodbye: chunks just stop
+    killed_at = len(commands)
+    spin_until(ros_node, lambda: False, 2.5)
+    after = commands[killed_at - 5:]
+    t = np.array([stamp_of(c) for c in after])
+    q = np.array([c.position[0] for c in after])
+    v = np.gradient(q, t)
+    a = np.gradient(v, t)
+    assert abs(v[-40:]).max() < 1e-3, "still moving 2.5 s after the policy died"
+    assert abs(np.diff(q)).max() < 3.0 * 0.006  # no jump: at most one command's travel at the speed cap
+    assert abs(a).max() < 5.0 * 1.1  # decelerates within the firmware's 5 rad/s^2 (plus numeric slack)
