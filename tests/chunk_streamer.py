@@ -10,12 +10,12 @@ import sys
 
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Duration
 from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla_msgs.msg import ActionChunk
+from ssm_vla_policy.chunk_messages import chunk_message
 
 PERIOD_S, HORIZON = 0.1, 10
 
@@ -41,11 +41,7 @@ def main() -> None:
         q = np.array([state.position[index[n]] for n in DRIVER_JOINT_NAMES])
         rows = np.tile(q, (HORIZON, 1))
         rows[:, 0] += speed * PERIOD_S * np.arange(1, HORIZON + 1)
-        msg = ActionChunk(action_space="joint_absolute@1", horizon=HORIZON, action_dim=7,
-                          control_period=Duration(sec=0, nanosec=int(PERIOD_S * 1e9)),
-                          actions=rows.astype(np.float32).ravel().tolist())
-        msg.header.stamp = state.header.stamp
-        pub.publish(msg)
+        pub.publish(chunk_message(rows, "joint_absolute@1", PERIOD_S, state.header.stamp))
 
     node.create_timer(PERIOD_S, send)
     try:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from cli_helpers import single_json_object, ssm_vla
@@ -38,7 +39,7 @@ def test_a_successful_episode_is_one_complete_bag(collected):
 def test_the_bag_holds_what_training_needs(collected):
     out, result = collected
     episode = open_episode(single_json_object(result.stdout)["bags"][0]["bag"])
-    for topic in ("observation", "joint_ctrl_single", "episode_status", "action_chunk", "joint_states_single"):
+    for topic in ("/observation", "/joint_ctrl_single", "/episode_status", "/action_chunk", "/joint_states_single"):
         assert episode.topics[topic].count > 0, topic
 
 
@@ -50,8 +51,9 @@ def test_the_bag_becomes_a_dataset_with_the_demonstrated_motion(collected, tmp_p
     arrays = dataset.load(0)
     assert dataset.episodes[0]["success"] is True
     assert arrays["rgb.scene"].shape[0] == dataset.episodes[0]["length"] > 20
-    # The drawer handle is pulled along -x: the TCP's summed x motion is clearly negative.
-    assert arrays["actions"][:, 0].sum() < -0.05
+    # Out to the handle, then the drawer is pulled along -x: the TCP comes back well over 5 cm.
+    x = np.cumsum(arrays["actions"][:, 0])
+    assert x.max() - x[-1] > 0.05
 
 
 def test_an_episode_that_runs_out_of_time_is_kept_and_marked(tmp_path):

@@ -19,14 +19,8 @@ from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.kinematics import PiperKinematics, top_down_rotation
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.ament import find_executable
-from ssm_vla_policy.execution.reference_motions import (
-    HORIZON,
-    PERIOD_S,
-    REPLAN_S,
-    SQUARE_DURATION_S,
-    delta_chunk_rows,
-    square,
-)
+from ssm_vla_policy.chunk_messages import chunk_message
+from ssm_vla_policy.execution.reference_motions import HORIZON, PERIOD_S, REPLAN_S, SQUARE_DURATION_S, SquareFollower
 from std_srvs.srv import Trigger
 
 pytestmark = pytest.mark.ros
@@ -53,28 +47,21 @@ def run_square(processes, node, bridge_parameters: dict, executor_parameters: di
     assert spin_until(node, lambda: bool(enabled), 30), "the executor never enabled the arm"
     # The bridge and the executor both listen to chunks: a chunk sent before they matched is lost.
     assert spin_until(node, lambda: chunks.get_subscription_count() >= 2, 30)
-    start_state = states[-1]
-    t0, start = stamp_of(start_state), tcp_of(start_state)
-    errors, next_send = [], t0
-    while stamp_of(states[-1]) - t0 < SQUARE_DURATION_S + 0.5:
+    start = tcp_of(states[-1])
+    follower = SquareFollower(stamp_of(states[-1]), start)
+    while follower.elapsed(stamp_of(states[-1])) < SQUARE_DURATION_S + 0.5:
         latest = states[-1]
-        now = stamp_of(latest)
-        if now >= next_send:
-            rows = delta_chunk_rows(tcp_of(latest), now - t0, start)
-            msg = ActionChunk(action_space="ee_delta@1", horizon=HORIZON, action_dim=7,
-                              control_period=Duration(sec=0, nanosec=int(PERIOD_S * 1e9)),
-                              actions=rows.astype(np.float32).ravel().tolist())
-            msg.header.stamp = latest.header.stamp
-            chunks.publish(msg)
-            next_send = now + REPLAN_S
-        if now - t0 > 1.0:  # after the first chunks took hold
-            errors.append(np.linalg.norm(tcp_of(latest) - square(now - t0, start)))
+        now, here = stamp_of(latest), tcp_of(latest)
+        rows = follower.rows_if_due(now, here)
+        if rows is not None:
+            chunks.publish(chunk_message(rows, "ee_delta@1", PERIOD_S, latest.header.stamp))
+        follower.record(now, here)
         count = len(states)
         assert spin_until(node, lambda seen=count: len(states) > seen, 10), "joint states stopped"
     assert executor.poll() is None, "the executor died"
     travelled = np.linalg.norm(tcp_of(states[-1]) - start)
     assert travelled < 0.01  # back at the start corner
-    return float(np.sqrt(np.mean(np.square(errors))))
+    return follower.rmse()
 
 
 def test_the_tool_tracks_a_square_in_real_time(processes, ros_node):
@@ -185,11 +172,7 @@ def test_a_short_sequence_of_chunks_picks_up_the_pink_ball(processes, ros_node):
         if now >= next_send - t0:
             upcoming = [row for row in schedule if row[0] > now][:HORIZON] or [schedule[-1]]
             rows = np.array([[*p, *rotation, g] for _, p, g in upcoming])
-            msg = ActionChunk(action_space="ee_absolute@1", horizon=len(rows), action_dim=7,
-                              control_period=Duration(sec=0, nanosec=int(PERIOD_S * 1e9)),
-                              actions=rows.astype(np.float32).ravel().tolist())
-            msg.header.stamp = latest.header.stamp
-            chunks.publish(msg)
+            chunks.publish(chunk_message(rows, "ee_absolute@1", PERIOD_S, latest.header.stamp))
             next_send = stamp_of(latest) + REPLAN_S
         expected = min(schedule, key=lambda row: abs(row[0] - now))[1]
         errors.append(np.linalg.norm(tcp_of(latest) - expected))

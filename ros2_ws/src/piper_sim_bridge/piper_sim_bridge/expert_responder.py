@@ -14,7 +14,6 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from builtin_interfaces.msg import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -24,6 +23,7 @@ from ssm_vla.action_space import get_action_space
 from ssm_vla.interface import ARM_JOINT_NAMES, STACK
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import ActionChunk, Observation, StageTiming
+from ssm_vla_policy.chunk_messages import chunk_message
 from ssm_vla_policy.node_runtime import ERROR, OK, NodeConfigError, declare, diagnostic_status, to_seconds
 
 DIAGNOSTIC_NAME = "sim_bridge: expert"
@@ -85,12 +85,7 @@ class ExpertResponder:
                 return
             self._answered += 1
             state = policy.state
-        out = ActionChunk(action_space=self._space.name, horizon=self._horizon, action_dim=self._space.dim,
-                          actions=chunk.actions.astype(np.float32).ravel().tolist())
-        out.header.stamp = msg.header.stamp
-        out.header.frame_id = self._space.frame
-        period_ns = self._period_ticks * round(1e9 / self._control_hz)
-        out.control_period = Duration(sec=period_ns // 1_000_000_000, nanosec=period_ns % 1_000_000_000)
+        out = chunk_message(chunk.actions, self._space.name, self._period_ticks / self._control_hz, msg.header.stamp)
         out.timing = [StageTiming(stage="scripted_expert", duration_s=time.perf_counter() - started)]
         self._pub.publish(out)
         if state != self._reported_state:

@@ -270,15 +270,14 @@ def _bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     import tempfile
 
     import numpy as np
-    from builtin_interfaces.msg import Duration
     from sensor_msgs.msg import JointState
 
     from ssm_vla.interface import DRIVER_JOINT_NAMES
     from ssm_vla.robot.kinematics import PiperKinematics
     from ssm_vla_msgs.msg import ActionChunk
     from ssm_vla_policy.ament import find_executable
-    from ssm_vla_policy.execution.reference_motions import (
-        HORIZON, PERIOD_S, REPLAN_S, SQUARE_DURATION_S, delta_chunk_rows, square)
+    from ssm_vla_policy.chunk_messages import chunk_message
+    from ssm_vla_policy.execution.reference_motions import PERIOD_S, SQUARE_DURATION_S, SquareFollower
     from ssm_vla_policy.node_runtime import to_seconds
 
     log_dir = tempfile.mkdtemp(prefix="ssm-vla-bench-executor-")
@@ -307,25 +306,18 @@ def _bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
                 return to_seconds(state.header.stamp)
 
             first = len(arrivals)
-            t0 = stamp(b.states[-1][1])
-            start, next_send, errors = tcp(b.states[-1][1]), t0, []
-            while stamp(b.states[-1][1]) - t0 < SQUARE_DURATION_S:
+            follower = SquareFollower(stamp(b.states[-1][1]), tcp(b.states[-1][1]))
+            while follower.elapsed(stamp(b.states[-1][1])) < SQUARE_DURATION_S:
                 latest = b.states[-1][1]
-                now = stamp(latest)
-                if now >= next_send:
-                    msg = ActionChunk(action_space="ee_delta@1", horizon=HORIZON, action_dim=7,
-                                      control_period=Duration(sec=0, nanosec=int(PERIOD_S * 1e9)),
-                                      actions=delta_chunk_rows(tcp(latest), now - t0, start).astype(np.float32)
-                                      .ravel().tolist())
-                    msg.header.stamp = latest.header.stamp
-                    chunks.publish(msg)
-                    next_send = now + REPLAN_S
-                if now - t0 > 1.0:
-                    errors.append(np.linalg.norm(tcp(latest) - square(now - t0, start)))
+                now, here = stamp(latest), tcp(latest)
+                rows = follower.rows_if_due(now, here)
+                if rows is not None:
+                    chunks.publish(chunk_message(rows, "ee_delta@1", PERIOD_S, latest.header.stamp))
+                follower.record(now, here)
                 b.executor.spin_once(timeout_sec=0.002)
             periods = np.diff(arrivals[first:])
             out["period_p50_ms"], out["period_p99_ms"], out["period_max_ms"] = _percentiles_ms(list(periods))
-            out["tracking_rmse_mm"] = round(float(np.sqrt(np.mean(np.square(errors)))) * 1000.0, 2)
+            out["tracking_rmse_mm"] = round(follower.rmse() * 1000.0, 2)
             out["tracking_reference"] = "6 cm square, 1.5 s per side, ee_delta chunks of 10 x 0.1 s sent at 4 Hz"
     finally:
         executor.terminate()
