@@ -38,6 +38,15 @@ def test_stock_driver_launch_sends_executor_commands_to_joint_states():
     assert all(not spec.remappings for spec in graph.nodes if spec.name != "executor")
 
 
+def test_the_executor_cycles_on_its_control_thread_except_in_lock_step():
+    def executor(**options):
+        return build_graph(GraphOptions(**options)).node("executor").parameters
+
+    assert executor(profile="sim")["cycle_trigger"] == "timer"
+    assert executor(profile="sim", timing_mode="lockstep")["cycle_trigger"] == "joint_state"
+    assert executor(profile="robot") == {"cycle_trigger": "timer", "realtime_priority": 50}
+
+
 def test_policy_options_become_policy_parameters():
     graph = build_graph(GraphOptions(profile="robot", checkpoint="/ckpt", device="cuda:0",
                                      instruction="put the pink ball into the box"))
@@ -58,7 +67,8 @@ def test_every_node_of_every_profile_has_an_installed_executable(profile):
 
 def test_ros_arguments_name_the_node_pass_parameters_and_remap():
     spec = build_graph(GraphOptions(profile="robot", stock_driver_launch=True)).node("executor")
-    assert ros_arguments(spec, "/p.yaml") == ["--ros-args", "-r", "__node:=executor", "-r", "joint_ctrl_single:=/joint_states"]
+    assert ros_arguments(spec, "/p.yaml") == ["--ros-args", "-r", "__node:=executor", "--params-file", "/p.yaml",
+                                              "-r", "joint_ctrl_single:=/joint_states"]
     policy = build_graph().node("policy")
     assert ros_arguments(policy, "/p.yaml")[3:] == ["--params-file", "/p.yaml"]
 

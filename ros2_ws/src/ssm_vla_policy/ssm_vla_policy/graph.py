@@ -13,6 +13,7 @@ from typing import Any
 from ssm_vla.interface import DRIVER
 
 PROFILES = ("sim", "robot")
+ROBOT_CONTROL_PRIORITY = 50  # SCHED_FIFO of the executor's control thread on the robot (if the system allows)
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,12 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         executor_remaps = ((DRIVER.joint_command, "/joint_states"),)
     # The sim arm is enabled by the executor; a real one is enabled by its operator.
     executor_parameters = {**sim_time, "auto_enable": True} if options.profile == "sim" else {}
+    # Lock-step needs a command per tick, stamped with it; otherwise the 200 Hz control thread keeps
+    # the command stream steady whatever the driver's jitter (docs/EXECUTION.md, "Timing").
+    lockstep = options.profile == "sim" and options.timing_mode == "lockstep"
+    executor_parameters["cycle_trigger"] = "joint_state" if lockstep else "timer"
+    if options.profile == "robot":
+        executor_parameters["realtime_priority"] = ROBOT_CONTROL_PRIORITY
     nodes.append(NodeSpec("ssm_vla_policy", "executor", "executor", executor_parameters, remappings=executor_remaps))
     if options.record:
         recorder = {"output_dir": options.bag_dir, "compression": options.bag_compression, **sim_time}

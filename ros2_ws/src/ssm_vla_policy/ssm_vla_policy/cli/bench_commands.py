@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import platform
+import signal
 import statistics
 import subprocess
 import sys
@@ -266,10 +268,26 @@ def _bench_executor_in_process(out: dict) -> None:
     out["watchdog_note"] = "sim time, in-process: hold decided this long after the chunk timeout expired"
 
 
+def _realtime_prefix(priority: int) -> tuple[list[str], str]:
+    """`chrt -f P` when the system lets us run real-time processes; else no prefix, and why."""
+    if not priority:
+        return [], ""
+    import shutil
+
+    chrt = shutil.which("chrt")
+    if chrt is None:
+        return [], "chrt not found: processes run at normal priority"
+    probe = subprocess.run([chrt, "-f", str(priority), "true"], capture_output=True, text=True)
+    if probe.returncode != 0:
+        return [], f"SCHED_FIFO {priority} refused ({probe.stderr.strip()}): processes run at normal priority"
+    return [chrt, "-f", str(priority)], ""
+
+
 def _bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     import tempfile
 
     import numpy as np
+
     from sensor_msgs.msg import JointState
 
     from ssm_vla.interface import DRIVER_JOINT_NAMES
@@ -283,19 +301,29 @@ def _bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     log_dir = tempfile.mkdtemp(prefix="ssm-vla-bench-executor-")
     kinematics = PiperKinematics()
     executor_log = open(f"{log_dir}/executor.log", "w")
-    executor = subprocess.Popen([str(find_executable("ssm_vla_policy", "executor")), "--ros-args", "-p",
-                                 "auto_enable:=true", "-p", "use_sim_time:=true"],
+    prefix, refused = _realtime_prefix(args.priority)
+    if refused:
+        out["realtime_note"] = refused
+    listener_out = f"{log_dir}/arrivals.json"
+    listener_log = open(f"{log_dir}/driver_side.log", "w")
+    listener = subprocess.Popen([*prefix, sys.executable, "-m", "ssm_vla_policy.cli.command_listener", listener_out],
+                                stdout=listener_log, stderr=subprocess.STDOUT)
+    executor = subprocess.Popen([*prefix, str(find_executable("ssm_vla_policy", "executor")), "--ros-args", "-p",
+                                 "auto_enable:=true", "-p", "use_sim_time:=true",
+                                 "-p", f"cycle_trigger:={args.trigger}", "-p", f"realtime_priority:={args.priority}"],
                                 stdout=executor_log, stderr=subprocess.STDOUT)
+    out["cycle_trigger"], out["realtime_priority"] = args.trigger, args.priority
     try:
         with _bridge({"timing_mode": "realtime", "episode_tasks": "put_ball_in_box"}, log_dir) as b:
-            arrivals = []
-            b.node.create_subscription(JointState, "joint_ctrl_single", lambda m: arrivals.append(time.monotonic()), 50)
+            commands = []
+            b.node.create_subscription(JointState, "joint_ctrl_single", lambda m: commands.append(m), 50)
             chunks = b.node.create_publisher(ActionChunk, "action_chunk", 10)
             deadline = time.monotonic() + 60
-            while (len(arrivals) < 50 or chunks.get_subscription_count() < 2) and time.monotonic() < deadline:
+            while (len(commands) < 50 or chunks.get_subscription_count() < 2) and time.monotonic() < deadline:
                 b.spin_for(0.1)
-            if len(arrivals) < 50:
+            if len(commands) < 50:
                 raise CliError(f"the executor sent no commands; see {executor_log.name}")
+            measuring_from = time.monotonic()
             b.spin_for(1.0)
 
             def tcp(state):
@@ -305,7 +333,6 @@ def _bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
             def stamp(state):
                 return to_seconds(state.header.stamp)
 
-            first = len(arrivals)
             follower = SquareFollower(stamp(b.states[-1][1]), tcp(b.states[-1][1]))
             while follower.elapsed(stamp(b.states[-1][1])) < SQUARE_DURATION_S:
                 latest = b.states[-1][1]
@@ -315,14 +342,24 @@ def _bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
                     chunks.publish(chunk_message(rows, "ee_delta@1", PERIOD_S, latest.header.stamp))
                 follower.record(now, here)
                 b.executor.spin_once(timeout_sec=0.002)
-            periods = np.diff(arrivals[first:])
+            measuring_to = time.monotonic()
+            listener.send_signal(signal.SIGINT)
+            listener.wait(10)
+            with open(listener_out, encoding="utf-8") as f:
+                arrivals = [t for t in json.load(f) if measuring_from <= t <= measuring_to]
+            if len(arrivals) < 100:
+                raise CliError(f"the driver-side listener received {len(arrivals)} commands; see {listener_log.name}")
+            periods = np.diff(arrivals)
             out["period_p50_ms"], out["period_p99_ms"], out["period_max_ms"] = _percentiles_ms(list(periods))
             out["tracking_rmse_mm"] = round(follower.rmse() * 1000.0, 2)
             out["tracking_reference"] = "6 cm square, 1.5 s per side, ee_delta chunks of 10 x 0.1 s sent at 4 Hz"
     finally:
-        executor.terminate()
-        executor.wait(10)
+        for process in (executor, listener):
+            if process.poll() is None:
+                process.terminate()
+                process.wait(10)
         executor_log.close()
+        listener_log.close()
     out["logs"] = log_dir
 
 
@@ -359,4 +396,8 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--duration", type=float, default=5.0, help="measurement window per figure, s (default 5)")
     parser.add_argument("--trials", type=int, default=10, help="command-latency trials (default 10)")
     parser.add_argument("--shm-only", action="store_true", help="transport: skip the run with default transports")
+    parser.add_argument("--trigger", choices=("timer", "joint_state"), default="timer",
+                        help="executor: what runs its control cycle (default: its 200 Hz control thread)")
+    parser.add_argument("--priority", type=int, default=50,
+                        help="executor: SCHED_FIFO priority of its control thread, 0 = normal (default 50)")
     parser.set_defaults(handler=_handler)

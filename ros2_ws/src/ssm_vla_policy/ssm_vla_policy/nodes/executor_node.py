@@ -8,8 +8,11 @@ out; estop, release_estop and go_home services.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 from builtin_interfaces.msg import Duration
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
@@ -20,6 +23,7 @@ from ssm_vla.config import ConfigError, from_mapping
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.execution.chunks import Chunk
+from ssm_vla_policy.execution.control_loop import ControlLoop
 from ssm_vla_policy.execution.executor_core import ExecutorConfig, ExecutorCore, State
 from ssm_vla_policy.execution.safety import SafetyConfig
 from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
@@ -82,7 +86,10 @@ class ExecutorNode(Node):
             raise NodeConfigError(str(exc)) from None
         self._trigger = declare(self, "cycle_trigger", "joint_state",
                                 "What runs a control cycle: 'joint_state' (each driver state, 200 Hz; needed for "
-                                "lock-step sim) or 'timer' (a 200 Hz timer).")
+                                "lock-step sim) or 'timer' (a 200 Hz control thread on absolute deadlines).")
+        priority = declare(self, "realtime_priority", 0,
+                           "timer trigger: SCHED_FIFO priority of the control thread (1..99; 0: normal). Needs "
+                           "CAP_SYS_NICE or an rtprio limit; refused, the thread runs at normal priority.")
         if self._trigger not in ("joint_state", "timer"):
             raise NodeConfigError(f"cycle_trigger must be 'joint_state' or 'timer', got {self._trigger!r}")
         self._auto_enable = declare(self, "auto_enable", False,
@@ -96,8 +103,14 @@ class ExecutorNode(Node):
         self.create_service(Trigger, "estop", self._on_estop)
         self.create_service(Trigger, "release_estop", self._on_release)
         self.create_service(Trigger, "go_home", self._on_home)
+        # The control thread and the executor's callbacks both reach into the core.
+        self._core_lock = threading.Lock()
+        self._loop = None
         if self._trigger == "timer":
-            self.create_timer(CONTROL_PERIOD_S, lambda: self._cycle(self._now(), self.get_clock().now().to_msg()))
+            try:
+                self._loop = ControlLoop(CONTROL_PERIOD_S, self._timed_cycle, priority)
+            except ValueError as exc:
+                raise NodeConfigError(f"realtime_priority: {exc}") from None
         else:  # no state, no cycle: nothing is computed from a stale state; the watchdog still reports
             self.create_timer(0.05, self._check_state_age)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
@@ -107,6 +120,8 @@ class ExecutorNode(Node):
             self.create_timer(0.5, lambda: self._enable_pub.publish(Bool(data=True)))
         self._last = None
         self._logged_state = None
+        if self._loop is not None:
+            self._loop.start()
         config = self._core.config
         self.get_logger().info(
             f"executor up: {config.aggregation} aggregation, cycles on {self._trigger}, "
@@ -126,19 +141,36 @@ class ExecutorNode(Node):
             return
         # Cycles triggered by states run on the driver's clock: its stamp is the time they describe.
         now = to_seconds(msg.header.stamp) if self._trigger == "joint_state" and msg.header.stamp.sec else self._now()
-        self._core.on_joint_state(now, positions)
+        with self._core_lock:
+            self._core.on_joint_state(now, positions)
         if self._trigger == "joint_state":
             self._cycle(now, msg.header.stamp)
 
+    def _timed_cycle(self) -> None:
+        if not self.context.ok():  # shutting down (SIGINT/SIGTERM): the node is going, and so is the loop
+            self._loop.stop()
+            return
+        stamp = self.get_clock().now()
+        try:
+            self._cycle(stamp.nanoseconds * 1e-9, stamp.to_msg())
+        except RCLError:
+            if self.context.ok():
+                raise
+            self._loop.stop()  # the context went down between the check and the publish
+
     def _check_state_age(self) -> None:
-        if self._core.measured() is not None and self._core.safety.state_watchdog.expired(self._now()):
-            self._last = self._core.cycle(self._now())  # reports NO_STATE and sends nothing
+        with self._core_lock:
+            expired = self._core.measured() is not None and self._core.safety.state_watchdog.expired(self._now())
+            if expired:
+                self._last = self._core.cycle(self._now())  # reports NO_STATE and sends nothing
+        if expired:
             self._log_transition(self._last)
 
     def _on_chunk(self, msg: ActionChunk) -> None:
         chunk = Chunk(to_seconds(msg.header.stamp), msg.action_space, msg.horizon, msg.action_dim,
                       to_seconds(msg.control_period), np.asarray(msg.actions, dtype=float))
-        reason = self._core.on_chunk(self._now(), chunk)
+        with self._core_lock:
+            reason = self._core.on_chunk(self._now(), chunk)
         if reason:
             self.get_logger().error(f"rejected action chunk, holding: {reason}")
             return
@@ -156,7 +188,8 @@ class ExecutorNode(Node):
         self._plan_pub.publish(plan)
 
     def _cycle(self, now: float, stamp) -> None:
-        result = self._core.cycle(now)
+        with self._core_lock:
+            result = self._core.cycle(now)
         self._last = result
         self._log_transition(result)
         if result.command is None:
@@ -176,12 +209,14 @@ class ExecutorNode(Node):
         self._logged_state = result.state
 
     def _on_estop(self, request, response):
-        self._core.estop("e-stop service called")
+        with self._core_lock:
+            self._core.estop("e-stop service called")
         response.success, response.message = True, "e-stop latched: holding; call release_estop to clear"
         return response
 
     def _on_release(self, request, response):
-        self._core.release_estop()
+        with self._core_lock:
+            self._core.release_estop()
         response.success, response.message = True, "e-stop released; the arm holds until a new chunk or go_home"
         return response
 
@@ -191,7 +226,8 @@ class ExecutorNode(Node):
         elif self._core.measured() is None:
             response.success, response.message = False, "no joint state yet"
         else:
-            self._core.go_home(self._now())
+            with self._core_lock:
+                self._core.go_home(self._now())
             response.success, response.message = True, "going home"
         return response
 
@@ -209,11 +245,25 @@ class ExecutorNode(Node):
             diagnostic_status(WARN if counters.chunks_rejected else OK, "executor: chunks",
                               counters.last_rejection or "no chunk rejected", {
                                   "accepted": counters.chunks_accepted, "rejected": counters.chunks_rejected}),
+            *self._loop_status(),
             diagnostic_status(WARN if counters.by_rule else OK, "executor: safety",
                               "limits hit" if counters.by_rule else "no limit hit",
                               {"holds": counters.holds, "watchdog_trips": counters.watchdog_trips,
                                **{f"rule_{k}": v for k, v in counters.by_rule.items()}}),
         ]
+
+    def _loop_status(self):
+        loop = self._loop
+        if loop is None:
+            return []
+        values = {"cycles": loop.cycles, "overruns": loop.overruns, "realtime_priority": loop.priority}
+        return [diagnostic_status(WARN if loop.priority_error or not loop.running else OK, "executor: control loop",
+                                  loop.priority_error or ("running" if loop.running else "stopped"), values)]
+
+    def destroy_node(self) -> None:
+        if self._loop is not None:
+            self._loop.stop()
+        super().destroy_node()
 
 
 def main(argv=None) -> int:

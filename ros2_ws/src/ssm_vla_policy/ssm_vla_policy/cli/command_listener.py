@@ -1,0 +1,41 @@
+"""The driver side of `ssm-vla bench executor`: a process that only receives joint_ctrl_single.
+
+It stands where the Piper driver stands, so the command stream's period is measured as the driver
+sees it. `bench executor` starts it under the same real-time priority as the executor (`chrt`),
+because every thread of a ROS process (DDS receive threads included) takes part in delivering a
+message. Arrival times (monotonic seconds) are written to a JSON file when it is stopped (SIGINT).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from sensor_msgs.msg import JointState
+
+from ssm_vla.interface import DRIVER
+
+
+def main(argv: list[str] | None = None) -> int:
+    out = (argv or sys.argv)[1]
+    rclpy.init()
+    node = rclpy.create_node("ssm_vla_bench_driver_side")
+    arrivals: list[float] = []
+    node.create_subscription(JointState, DRIVER.joint_command, lambda _: arrivals.append(time.monotonic()), 50)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        with open(out, "w", encoding="utf-8") as f:
+            json.dump(arrivals, f)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
