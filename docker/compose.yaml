@@ -36,6 +36,10 @@ services:
     # bringing can0 up needs CAP_NET_ADMIN. can0 itself is a network interface, not a /dev node:
     # host networking is what makes it visible.
     privileged: true
+    # The executor's 200 Hz control loop runs SCHED_FIFO (docs/EXECUTION.md, "Timing"): every thread of
+    # its process, DDS receive threads included, via chrt; privileged already grants CAP_SYS_NICE.
+    ulimits:
+      rtprio: 99
     # graph.py has no profile without the policy yet, so the two robot-side nodes are started here;
     # a split-deployment profile would let this be `ros2 launch ... profile:=robot` like the image's
     # CMD. As in the launch file, one node exiting stops the other. STOCK_DRIVER_LAUNCH=true does
@@ -47,10 +51,11 @@ services:
         trap 'trap "" INT TERM; kill -TERM 0; wait; exit 0' INT TERM
         remap=()
         if [ "${STOCK_DRIVER_LAUNCH:-false}" = true ]; then
-          remap=(--ros-args -r joint_ctrl_single:=/joint_states)
+          remap=(-r joint_ctrl_single:=/joint_states)
         fi
         ros2 run ssm_vla_policy camera_ingest &
-        ros2 run ssm_vla_policy executor "$${remap[@]}" &
+        chrt -f 50 ros2 run ssm_vla_policy executor --ros-args -p cycle_trigger:=timer \
+          -p realtime_priority:=50 "$${remap[@]}" &
         wait -n
         status=$$?
         echo "robot: a node exited (status $$status), stopping the other" >&2
