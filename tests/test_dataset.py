@@ -191,6 +191,7 @@ def test_cached_features_are_what_the_encoder_gives(dataset):
     torch.testing.assert_close(cache.frames(1, "wrist", steps), _mean_colour(images), atol=0.1, rtol=1e-3)
     windows = WindowDataset(dataset, WindowSpec(), split=None, features=cache)
     assert windows[0]["future.features.scene"].shape == (3, 3, 1, 1)
+    assert windows[0]["future.rgb.scene"].shape == (3, 16, 24, 3)  # targets for reconstruction stay
 
 
 def test_a_changed_encoder_config_gets_a_cache_of_its_own(dataset):

@@ -50,7 +50,8 @@ class WindowDataset(torch.utils.data.Dataset):
     """Windows over the chosen episodes of a dataset, as torch tensors.
 
     Images: uint8 (.., H, W, 3) RGB and float32 depth in metres (.., H, W), one entry per camera.
-    With `features` (a FeatureCache), frames are replaced by cached frozen-encoder features.
+    With `features` (a FeatureCache), each part also carries its cached frozen-encoder features
+    (`<part>.features.<camera>`, float32 (.., C, h, w)), so models skip the encoder.
     """
 
     def __init__(self, dataset: Dataset, spec: WindowSpec, split: str | None = "train", cameras=None,
@@ -98,9 +99,8 @@ class WindowDataset(torch.utils.data.Dataset):
         frames = {"history": history, "next": np.array([t + 1]), "future": future}
         for camera in self.cameras:
             for part, steps in frames.items():
-                if self.features is not None:
+                if self.features is not None:  # the encoder's input; the frames stay: they are targets
                     sample[f"{part}.features.{camera}"] = self.features.frames(episode, camera, steps)
-                    continue
                 sample[f"{part}.rgb.{camera}"] = torch.from_numpy(arrays[f"rgb.{camera}"][steps].copy())
                 depth = arrays[f"depth_mm.{camera}"][steps].astype(np.float32) / 1000.0
                 sample[f"{part}.depth.{camera}"] = torch.from_numpy(depth)

@@ -19,7 +19,11 @@ from ssm_vla.lam.config import (
     lam_config_from_mapping,
     lam_preset,
 )
-from ssm_vla.lam.losses import LamLossError, gradient_aware_log_depth_loss, reconstruction_loss
+from ssm_vla.lam.losses import (
+    LamLossError,
+    gradient_aware_log_depth_loss,
+    reconstruction_loss,
+)
 from ssm_vla.lam.metrics import depth_absrel, linear_probe_r2, psnr, token_features
 from ssm_vla.lam.model import (
     LamCheckpointError,
@@ -29,7 +33,13 @@ from ssm_vla.lam.model import (
     LatentActionModel,
     encoder_attention_mask,
 )
-from ssm_vla.lam.module import LamModule, LamStep, build_frozen_encoder, forward_batch, frames_from_batch
+from ssm_vla.lam.module import (
+    LamModule,
+    LamStep,
+    build_frozen_encoder,
+    forward_batch,
+    frames_from_batch,
+)
 from ssm_vla.lam.quantizer import VectorQuantizer
 from ssm_vla.lam.schedule import build_optimizer, build_scheduler, warmup_cosine
 

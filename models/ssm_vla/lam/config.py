@@ -203,7 +203,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                           "feature_dim": 112, "feature_stride": 16},
         "transformer": {"d_model": 96, "heads": 4, "encoder_layers": 2, "decoder_layers": 2, "ff_dim": 192,
                         "decoder_patch": 8},
-        "quantizer": {"code_dim": 16},
+        "quantizer": {"code_dim": 16, "ema_decay": 0.9},  # short runs: dead codes restart within ~35 steps
         "optim": {"lr": 1e-3, "total_steps": 2000, "batch_size": 16},
     },
     # DINOv2 ViT-B/14-reg features at 196 px (14x14 patches), N = 3, 4 tokens per frame, 32 codes.

@@ -27,7 +27,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from ssm_vla.config import ConfigError
-from ssm_vla.lam.config import LamConfig, LamError, architecture_mismatches, lam_config_from_mapping
+from ssm_vla.lam.config import (
+    LamConfig,
+    LamError,
+    architecture_mismatches,
+    lam_config_from_mapping,
+)
 from ssm_vla.lam.quantizer import QuantizerOutput, VectorQuantizer
 
 
@@ -124,7 +129,7 @@ class LamEncoder(nn.Module):
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         cfg = self.config
         check_features(features, cfg, cfg.frames, "LAM encoder features")
-        b, f, c, h, w = features.shape
+        b, f, _, h, w = features.shape
         tokens = self.input_proj(self.input_norm(features.flatten(3).transpose(2, 3)))  # (B, F, S, d)
         tokens = tokens + self.spatial_pos[None, None] + self.temporal_pos[None, :, None]
         queries = self.queries.expand(b, -1, -1, -1).reshape(b, cfg.future * cfg.tokens_per_frame, -1)
@@ -160,8 +165,13 @@ class LamDecoder(nn.Module):
         self.latent_pos = _embedding(config.tokens_per_frame, t.d_model)
         self.transformer = _transformer(config, t.decoder_layers)
         self.head = nn.Linear(t.d_model, self.out_channels * p * p)  # "unpatchify": token -> its pixel patch
-        if config.depth_supervision:
-            with torch.no_grad():  # start depth near 1 m (softplus(0.5413) = 1), RGB near mid-grey
+        with torch.no_grad():
+            # Start from a nearly flat prediction (mid-grey, 1 m: softplus(0.5413) = 1) rather than from noise,
+            # which LPIPS scores far worse than a flat image. Not exactly zero: gradients reach the layers below
+            # from the first step (Adam rescales the small ones).
+            self.head.weight.normal_(0.0, 1e-3)
+            self.head.bias.zero_()
+            if config.depth_supervision:
                 self.head.bias.view(p * p, self.out_channels)[:, 3] = 0.5413
 
     def forward(self, current_features: torch.Tensor, current_rgb: torch.Tensor | None,
