@@ -164,4 +164,4 @@ def test_state_dict_with_wrong_shapes_missing_and_extra_keys_names_them():
     message = str(info.value)
     assert message.startswith("ckpt.safetensors: state dict does not fit the model")
     assert "missing keys (1): decoder.head.bias" in message and "unexpected keys (1): encoder.renamed" in message
-    assert "quantizer.codebook: checkpoint (32, 8) vs model (32, 16)" in message
+    assert "quantizer.codebook: file (32, 8) vs model (32, 16)" in message

@@ -15,6 +15,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from ssm_vla.state_dicts import state_dict_problems
+
 
 class EncoderError(ValueError):
     """An encoder was asked for something it cannot do: bad input, bad config, bad weights."""
@@ -70,21 +72,7 @@ def load_exact(model: torch.nn.Module, state: dict, what: str) -> None:
     """load_state_dict that names every missing, unexpected or mis-shaped key in one EncoderError."""
     if not isinstance(state, dict):
         raise EncoderError(f"{what}: expected a state dict (mapping of name -> tensor), got {type(state).__name__}")
-    own = model.state_dict()
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    shapes = [
-        f"{k}: file {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
-        for k in sorted(set(own) & set(state))
-        if tuple(state[k].shape) != tuple(own[k].shape)
-    ]
-    problems = []
-    if missing:
-        problems.append(f"missing keys ({len(missing)}): {', '.join(missing)}")
-    if unexpected:
-        problems.append(f"unexpected keys ({len(unexpected)}): {', '.join(unexpected)}")
-    if shapes:
-        problems.append(f"shape mismatches ({len(shapes)}), the checkpoint is for another config: {'; '.join(shapes)}")
+    problems = state_dict_problems(model.state_dict(), state)
     if problems:
         raise EncoderError(f"{what}: " + "; ".join(problems))
     model.load_state_dict(state, strict=True)

@@ -34,6 +34,7 @@ from ssm_vla.lam.config import (
     lam_config_from_mapping,
 )
 from ssm_vla.lam.quantizer import QuantizerOutput, VectorQuantizer
+from ssm_vla.state_dicts import state_dict_problems
 
 
 class LamInputError(LamError):
@@ -265,18 +266,7 @@ class LatentActionModel(nn.Module):
             if mismatches:
                 raise LamCheckpointError(f"{where}: the checkpoint's config does not match the requested model: "
                                          + "; ".join(mismatches))
-        own = self.state_dict()
-        missing = sorted(set(own) - set(state))
-        unexpected = sorted(set(state) - set(own))
-        shapes = [f"{k}: checkpoint {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
-                  for k in sorted(set(own) & set(state)) if tuple(state[k].shape) != tuple(own[k].shape)]
-        problems = []
-        if missing:
-            problems.append(f"missing keys ({len(missing)}): {', '.join(missing)}")
-        if unexpected:
-            problems.append(f"unexpected keys ({len(unexpected)}): {', '.join(unexpected)}")
-        if shapes:
-            problems.append(f"shape mismatches ({len(shapes)}): {'; '.join(shapes)}")
+        problems = state_dict_problems(self.state_dict(), state)
         if problems:
             raise LamCheckpointError(f"{where}: state dict does not fit the model: " + "; ".join(problems))
         self.load_state_dict(dict(state), strict=True)
