@@ -97,9 +97,10 @@ def classify(violations: Iterable[Violation]) -> Action:
 def check_finite(values, what: str) -> Violation | None:
     """NaN or Inf anywhere in `values` (a number or a sequence); `what` names them in the detail."""
     flat = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
-    bad = [i for i, v in enumerate(flat) if not math.isfinite(v)]
-    if not bad:
+    finite = np.isfinite(flat)
+    if finite.all():  # every cycle checks five of these: no Python loop when all is well
         return None
+    bad = np.flatnonzero(~finite).tolist()
     return Violation(FINITE, f"{what} has non-finite value(s): " + ", ".join(f"[{i}]={flat[i]}" for i in bad))
 
 
