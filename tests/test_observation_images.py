@@ -5,7 +5,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from ssm_vla_policy.observation.images import decode_color, decode_depth, encode_32fc1, encode_rgb8
+from ssm_vla_policy.observation.images import (
+    decode_color,
+    decode_depth,
+    encode_32fc1,
+    encode_rgb8,
+    unchanged_depth,
+    unchanged_rgb8,
+)
 
 
 @dataclass
@@ -118,3 +125,32 @@ def test_no_depth_encodes_as_an_empty_32fc1_image():
 def test_rgb8_encoder_refuses_other_arrays():
     with pytest.raises(ValueError, match="H x W x 3 uint8"):
         encode_rgb8(RGB.astype(np.float32))
+
+
+def test_unpadded_rgb8_is_already_what_the_observation_carries():
+    assert unchanged_rgb8(image_of(RGB, "rgb8"))
+    assert not unchanged_rgb8(image_of(RGB, "rgb8", pad=3))
+    assert not unchanged_rgb8(image_of(RGB[..., ::-1], "bgr8"))
+
+
+def test_valid_32fc1_depth_is_viewed_without_a_copy_and_encodes_to_the_same_bytes():
+    metres = np.linspace(0.0, 2.0, 6, dtype=np.float32).reshape(2, 3)  # 0 (invalid) is kept as it is
+    msg = image_of(metres, "32FC1")
+    view = unchanged_depth(msg)
+    np.testing.assert_array_equal(view, metres)
+    assert not view.flags.owndata and encode_32fc1(view).data == msg.data
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, -0.5, -0.0])
+def test_32fc1_depth_that_needs_a_conversion_is_not_passed_on(bad):
+    metres = np.ones((2, 3), np.float32)
+    metres[1, 2] = bad
+    msg = image_of(metres, "32FC1")
+    assert unchanged_depth(msg) is None
+    assert decode_depth(msg)[1, 2] == 0.0 and not np.signbit(decode_depth(msg)[1, 2])
+
+
+@pytest.mark.parametrize("make", [lambda m: image_of(m, "32FC1", pad=4), lambda m: image_of(m, "32FC1", bigendian=True),
+                                  lambda m: image_of((m * 1000).astype(np.uint16), "16UC1")])
+def test_padded_big_endian_or_millimetre_depth_is_not_passed_on(make):
+    assert unchanged_depth(make(np.ones((2, 3), np.float32))) is None

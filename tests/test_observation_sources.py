@@ -99,6 +99,23 @@ def test_a_camera_frame_is_decoded_resized_and_its_intrinsics_follow():
     assert out.k[0] == pytest.approx(600 * 224 / 480) and out.k[2] == pytest.approx((320 - 80 + 0.5) * 224 / 480 - 0.5)
 
 
+def test_without_resize_rgb8_and_valid_32fc1_messages_go_into_the_observation_as_they_are():
+    rgb = Img("rgb8", 2, 3, 9, bytes(range(18)))
+    depth = Img("32FC1", 2, 3, 12, np.linspace(0.5, 1.5, 6, dtype="<f4").tobytes())
+    out = CameraProcessor("scene", None).process(rgb, depth)
+    assert out.rgb_message is rgb and out.depth_message is depth  # the same bytes, not even a copy
+    np.testing.assert_array_equal(out.depth, np.linspace(0.5, 1.5, 6, dtype=np.float32).reshape(2, 3))
+
+
+def test_depth_with_invalid_pixels_or_a_resize_is_converted_not_passed_on():
+    rgb = Img("rgb8", 2, 2, 6, bytes(12))
+    depth = Img("32FC1", 2, 2, 8, np.array([1.0, np.nan, 1.0, 1.0], dtype="<f4").tobytes())
+    out = CameraProcessor("scene", None).process(rgb, depth)
+    assert out.rgb_message is rgb and out.depth_message is None and out.depth[0, 1] == 0.0
+    resized = CameraProcessor("scene", (1, 1)).process(rgb, Img("32FC1", 2, 2, 8, np.ones(4, "<f4").tobytes()))
+    assert resized.rgb_message is None and resized.depth_message is None
+
+
 def test_depth_not_registered_to_colour_is_refused():
     processor = CameraProcessor("scene", None, depth_topic="cameras/scene/depth/image_raw")
     with pytest.raises(ValueError, match="cameras/scene/depth/image_raw: depth is 4x2 but colour is 2x2"):

@@ -252,3 +252,21 @@ def test_unknown_camera_and_bad_settings_are_refused():
         make().add_rgb("top", 0.0, "x")
     with pytest.raises(ValueError, match="must be positive"):
         make(slop_s=0.0)
+
+
+def test_depth_arriving_frames_ahead_of_its_colour_still_pairs():
+    # Colour and depth are separate topics: a loaded subscriber may take two depth frames before the
+    # colour frame they belong with. Every one of those frame sets must still match.
+    sync = make()
+    states(sync, 0.0, 1.2)
+    for t in (1.0, 1.033):
+        frame(sync, "wrist", t)
+    sync.add_depth("scene", 1.0, "scene-depth@1.000")
+    sync.add_depth("scene", 1.033, "scene-depth@1.033")
+    assert sync.match(now=1.1) is None  # no scene colour yet
+    sync.add_rgb("scene", 1.0, "scene-rgb@1.000")
+    first = sync.match(now=1.1)
+    sync.add_rgb("scene", 1.033, "scene-rgb@1.033")
+    second = sync.match(now=1.1)
+    assert first.cameras["scene"].depth == "scene-depth@1.000" and second.cameras["scene"].depth == "scene-depth@1.033"
+    assert sync.refusals == 0 and sync.counters("scene").dropped == 0

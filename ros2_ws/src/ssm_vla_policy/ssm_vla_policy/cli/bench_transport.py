@@ -3,8 +3,9 @@
 Three processes per run, as on a robot: a synthetic camera driver (2 cameras x rgb8 + 32FC1 at
 480x640, 30 Hz, and 200 Hz joint states, all stamped with the wall clock when published), the real
 camera_ingest executable (output 480x640: no resize; rate cap above the camera rate), and a
-subscriber of the Observation that records its arrival time. latency = arrival (wall clock) - the
-oldest camera stamp in the Observation. The run is done with the Fast DDS shared-memory profile
+subscriber of the Observation that records its arrival time. The publisher starts its frame clock
+once camera_ingest subscribes to every image topic (discovery is not part of the figures).
+latency = arrival (wall clock) - the oldest camera stamp in the Observation. The run is done with the Fast DDS shared-memory profile
 (config/fastdds_large_messages.xml) and again with Fast DDS's default transports. Each process is a
 fresh one, because Fast DDS reads its profile file once per process.
 
@@ -31,7 +32,8 @@ from pathlib import Path
 CAMERA_HZ = 30.0
 STATE_HZ = 200.0
 HEIGHT, WIDTH = 480, 640
-WARMUP_S = 2.0  # discovery, first allocations: not part of the figures
+WARMUP_S = 2.0  # first allocations: not part of the figures
+MATCH_TIMEOUT_S = 30.0  # the publisher's wait for camera_ingest's subscriptions before its first frame
 
 
 # -- the helper roles (separate processes) ---------------------------------------------------------
@@ -72,6 +74,10 @@ def _publisher(duration_s: float, out: str) -> None:
     sent: list[float] = []  # the first camera's stamp of every frame set
 
     def publish_frames() -> None:
+        # rclpy fires a late timer again at once to catch up; a camera never sends two frames a few
+        # ms apart (camera_ingest's rate cap would skip the second and it would count as lost).
+        if sent and time.time() - sent[-1] < 0.5 / CAMERA_HZ:
+            return
         sent.append(time.time())
         for camera in cameras:  # each camera stamps its own capture, just before sending it
             stamp = to_time(time.time())
@@ -79,6 +85,14 @@ def _publisher(duration_s: float, out: str) -> None:
                 msg.header.stamp = stamp
                 pub.publish(msg)
 
+    # Frames sent before discovery has matched camera_ingest are lost by definition (best effort):
+    # on a loaded machine discovery took 2.5-2.9 s, longer than the warm-up, and such frames were
+    # counted as lost Observations. So the clock starts once every image topic has its subscriber.
+    images = [pub for camera in cameras for pub, msg in camera if isinstance(msg, Image)]
+    give_up = time.monotonic() + MATCH_TIMEOUT_S
+    with contextlib.suppress(KeyboardInterrupt):
+        while any(pub.get_subscription_count() == 0 for pub in images) and time.monotonic() < give_up:
+            rclpy.spin_once(node, timeout_sec=0.05)
     node.create_timer(1.0 / STATE_HZ, publish_state)
     node.create_timer(1.0 / CAMERA_HZ, publish_frames)
     deadline = time.monotonic() + duration_s
@@ -92,6 +106,7 @@ def _publisher(duration_s: float, out: str) -> None:
 
 def _subscriber(duration_s: float, out: str) -> None:
     import rclpy
+    from rclpy.executors import ExternalShutdownException
 
     from ssm_vla_msgs.msg import Observation
     from ssm_vla_policy.node_runtime import to_seconds
@@ -110,7 +125,7 @@ def _subscriber(duration_s: float, out: str) -> None:
 
     node.create_subscription(Observation, "observation", on_observation, 5)
     deadline = time.monotonic() + duration_s
-    with contextlib.suppress(KeyboardInterrupt):
+    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):  # SIGINT: the run is over
         while time.monotonic() < deadline and rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
     Path(out).write_text(json.dumps(records), encoding="utf-8")
@@ -200,14 +215,16 @@ def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> 
             str(find_executable("ssm_vla_policy", "camera_ingest")), "--ros-args",
             "-p", f"output_width:={WIDTH}", "-p", f"output_height:={HEIGHT}", "-p", "rate_hz:=60.0",
             "-p", "slop_s:=0.02"])
-        subscriber = procs.start(f"subscriber_{tag}", [*me, "subscriber", "--duration", str(total_s + 2.0),
-                                                       "--out", result_file])
+        # The subscriber runs until it is told to stop (SIGINT) after the last frame; --duration bounds it.
+        subscriber = procs.start(f"subscriber_{tag}", [*me, "subscriber", "--duration",
+                                                       str(total_s + MATCH_TIMEOUT_S + 30.0), "--out", result_file])
         time.sleep(1.5)  # ingest and subscriber up (and discovered) before the first frame
         publisher = procs.start(f"publisher_{tag}", [*me, "publisher", "--duration", str(total_s),
                                                      "--out", sent_file])
-        started = time.time()
-        if publisher.wait(total_s + 30.0) != 0:
+        if publisher.wait(total_s + MATCH_TIMEOUT_S + 30.0) != 0:
             raise CliError(f"the synthetic camera publisher failed; see {log_dir}/publisher_{tag}.log")
+        time.sleep(1.0)  # the last Observations on their way
+        subscriber.send_signal(signal.SIGINT)
         if subscriber.wait(30.0) != 0 or not os.path.exists(result_file):
             raise CliError(f"the Observation subscriber failed; see {log_dir}/subscriber_{tag}.log")
         if ingest.poll() is not None:
@@ -215,12 +232,15 @@ def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> 
     finally:
         procs.end_all()
     records = json.loads(Path(result_file).read_text(encoding="utf-8"))
-    # The window: camera stamps from the end of the warm-up to the end of publishing.
-    t0, t1 = started + WARMUP_S, started + total_s
+    sent_all = json.loads(Path(sent_file).read_text(encoding="utf-8"))
+    if not sent_all:
+        raise CliError(f"the synthetic camera publisher sent no frames; see {log_dir}/publisher_{tag}.log")
+    # The window: camera stamps from the end of the warm-up (after the first frame) to the end of publishing.
+    t0, t1 = sent_all[0] + WARMUP_S, sent_all[0] + total_s
     window = [r for r in records if t0 <= r["camera_stamp"] < t1]
     # Expected: the frame sets the publisher managed to send in the window (a loaded machine sends
     # fewer than 30 Hz); both figures are reported.
-    sent = [t for t in json.loads(Path(sent_file).read_text(encoding="utf-8")) if t0 <= t < t1]
+    sent = [t for t in sent_all if t0 <= t < t1]
     out = {"observations_received": len(window), "observations_expected": len(sent),
            "frame_sets_nominal": int((t1 - t0) * CAMERA_HZ)}
     if window:

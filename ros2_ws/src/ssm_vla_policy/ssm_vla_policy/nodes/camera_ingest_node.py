@@ -239,8 +239,14 @@ class CameraIngestNode(Node):
                 info.distortion_model, info.d, info.r = info_in.distortion_model, info_in.d, info_in.r
             else:
                 info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-            frame = CameraFrame(name=camera, rgb=_image(encode_rgb8(out.rgb), rgb_header),
-                                depth=_image(encode_32fc1(out.depth), depth_header), info=info)
+            # A message that already holds what the Observation carries goes in as it is: no copy.
+            rgb = out.rgb_message if out.rgb_message is not None else _image(encode_rgb8(out.rgb), rgb_header)
+            if out.depth_message is not None:
+                depth = out.depth_message
+                depth.header = depth_header  # ours to change (taken for this node): the colour frame's frame_id
+            else:
+                depth = _image(encode_32fc1(out.depth), depth_header)
+            frame = CameraFrame(name=camera, rgb=rgb, depth=depth, info=info)
             obs.cameras.append(frame)
             if camera in self._viewer_pubs:
                 viewers.append((self._viewer_pubs[camera], frame))

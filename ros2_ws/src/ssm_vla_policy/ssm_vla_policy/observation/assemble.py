@@ -2,18 +2,21 @@
 
 Colour and depth are decoded (images.py), checked to be registered (same size), center-cropped and
 resized to the output size with the intrinsics to match (resize.py). Frames from OpenCV arrive as
-RGB arrays already and have no depth.
+RGB arrays already and have no depth. When nothing is resized and a message already holds what the
+Observation carries (rgb8, or 32FC1 metres with every pixel valid, no row padding), the message
+itself is handed back to go into the Observation: no decode, no re-encode, the same bytes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from ssm_vla_policy.observation.images import NO_DEPTH, decode_color, decode_depth
+from ssm_vla_policy.observation.images import NO_DEPTH, decode_color, decode_depth, unchanged_depth, unchanged_rgb8
 from ssm_vla_policy.observation.resize import (
     CropResize,
     adjust_intrinsics,
@@ -34,6 +37,9 @@ class ProcessedCamera:
     p: list[float]
     width: int
     height: int
+    # The input messages when they can go into the Observation as they are (see the module doc), else None
+    rgb_message: Any = None
+    depth_message: Any = None
 
 
 class CameraProcessor:
@@ -54,11 +60,18 @@ class CameraProcessor:
 
     def process(self, rgb, depth=None, k: Sequence[float] = ZERO_K, p: Sequence[float] = ZERO_P) -> ProcessedCamera:
         """rgb: a sensor_msgs/Image-like message or an H x W x 3 RGB array; depth: an Image-like or None."""
-        color = rgb if isinstance(rgb, np.ndarray) else decode_color(rgb, self._rgb_topic)
+        is_array = isinstance(rgb, np.ndarray)
+        color = rgb if is_array else decode_color(rgb, self._rgb_topic)  # a view for rgb8: no copy
         h, w = color.shape[:2]
         plan = self.plan(w, h)
+        rgb_message = rgb if plan.identity and not is_array and unchanged_rgb8(rgb) else None
+        depth_message = None
         if depth is not None:
-            metres = decode_depth(depth, self._depth_topic)
+            metres = unchanged_depth(depth, self._depth_topic) if plan.identity else None
+            if metres is not None:
+                depth_message = depth
+            else:
+                metres = decode_depth(depth, self._depth_topic)
             if metres.shape != (h, w):
                 raise ValueError(f"{self._depth_topic}: depth is {metres.shape[1]}x{metres.shape[0]} but colour is "
                                  f"{w}x{h}; depth must be registered to colour (RealSense: align_depth.enable:=true)")
@@ -66,7 +79,8 @@ class CameraProcessor:
         else:
             out_depth = NO_DEPTH
         k_out, p_out = adjust_intrinsics(k, p, plan)
-        return ProcessedCamera(resize_color(color, plan), out_depth, k_out, p_out, plan.width, plan.height)
+        return ProcessedCamera(resize_color(color, plan), out_depth, k_out, p_out, plan.width, plan.height,
+                               rgb_message, depth_message)
 
 
 def pose_of(transform: np.ndarray) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:

@@ -5,7 +5,8 @@ Colour: rgb8, bgr8, rgba8, bgra8 and mono8 become an H x W x 3 uint8 RGB array. 
 return; the sim bridge) become an H x W float32 array in metres with every invalid pixel set to 0,
 so consumers have one invalid marker. Row padding (`step` larger than width x pixel size) and
 big-endian data are honoured. The arrays are views of the message buffer where no conversion is
-needed: decoding costs no copy for rgb8.
+needed: decoding costs no copy for rgb8. unchanged_rgb8 and unchanged_depth tell when a message
+already holds exactly what the Observation carries, so it can be passed on without a copy.
 """
 
 from __future__ import annotations
@@ -83,6 +84,34 @@ def decode_depth(msg: ImageLike, source: str = "depth") -> np.ndarray:
         return raw.astype(np.float32) * np.float32(metres_per_unit)
     depth = raw.astype(np.float32)  # a native-endian copy
     depth[~(np.isfinite(depth) & (depth > 0))] = 0.0
+    return depth
+
+
+_FIRST_NON_FINITE_F4 = 0x7F800000  # +inf as bits; NaNs are above it, negative values have the sign bit
+
+
+def unchanged_rgb8(msg: ImageLike) -> bool:
+    """True when msg.data is already what an rgb8 Observation image carries: rgb8 without row padding.
+
+    Then encode_rgb8(decode_color(msg)) would give the same bytes, and the message can go as it is.
+    """
+    return msg.encoding == "rgb8" and int(msg.step) == 3 * int(msg.width)
+
+
+def unchanged_depth(msg: ImageLike, source: str = "depth") -> np.ndarray | None:
+    """A zero-copy H x W float32 view of msg.data when decode_depth would change nothing, else None.
+
+    That is little-endian 32FC1 without row padding whose every pixel is a finite value >= +0.0: then
+    encode_32fc1(decode_depth(msg)) gives msg.data back byte for byte. NaN, +-inf, -0.0 or any
+    negative value means a conversion (they become +0.0). Raises ValueError as decode_depth does for
+    data that does not match height and step.
+    """
+    if msg.encoding != "32FC1" or msg.is_bigendian or int(msg.step) != 4 * int(msg.width):
+        return None
+    depth = _strided(msg, np.dtype("<f4"), 1, source)[..., 0]
+    # One pass over the bits: finite values >= +0.0 are exactly the bit patterns below +inf's.
+    if depth.size and int(depth.view("<u4").max()) >= _FIRST_NON_FINITE_F4:
+        return None
     return depth
 
 

@@ -292,7 +292,14 @@ class ApproximateTimeSync:
             t = cam.rgb.popleft()[0]
             cam.counters.dropped += 1
             self._refuse(f"{name}: rgb at {t:.3f} s has no depth within slop {self.slop_s:g} s")
-        oldest_useful = (cam.rgb[0][0] if cam.rgb else float("inf")) - self.slop_s
+        # Colour frames still to come are newer than the newest one received (one topic arrives in
+        # order), so with none buffered a depth frame stays useful up to slop before that one: depth
+        # may run frames ahead of its colour (separate topics, taken in any order).
+        if cam.rgb:
+            oldest_rgb = cam.rgb[0][0]
+        else:
+            oldest_rgb = float("-inf") if cam.newest_rgb is None else cam.newest_rgb
+        oldest_useful = oldest_rgb - self.slop_s
         while len(cam.depth) > 1 and cam.depth[0][0] < oldest_useful:
             cam.depth.popleft()
 
