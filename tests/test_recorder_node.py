@@ -83,6 +83,7 @@ def test_an_episode_is_recorded_between_start_and_stop_with_its_metadata(process
     start_recorder(processes, ros_node, tmp_path)
     pubs = Publishers(ros_node)
     pubs.publish(10)  # before the start: not recorded
+    spin_until(ros_node, lambda: False, 1.0)  # delivered (and dropped) while idle, even on a loaded machine
     started = call(ros_node, StartRecording, "start_recording", start_request())
     assert started.success, started.message
     before = pubs.sent

@@ -225,6 +225,15 @@ class SimBridgeNode(Node):
 
     # -- the sim loop ----------------------------------------------------------------------------
     def _loop(self) -> None:
+        try:
+            self._run_loop()
+        except RCLError:
+            if self.context.ok():
+                raise
+            # SIGINT/SIGTERM shut the context down under a publish (even one still in __init__'s
+            # first reset): the loop simply ends with the node.
+
+    def _run_loop(self) -> None:
         period = 1.0 / CONTROL_HZ
         next_wall = time.monotonic()
         rtf_wall, rtf_sim = time.monotonic(), self._world.sim_time
