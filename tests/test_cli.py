@@ -8,8 +8,8 @@ import pytest
 
 from cli_helpers import single_json_object, ssm_vla
 
-SUBCOMMANDS = ["doctor", "graph", "launch", "demo", "check-tasks", "bench", "collect", "train", "eval", "dataset"]
-NOT_IN_THIS_RELEASE = ["train", "eval"]
+SUBCOMMANDS = ["doctor", "graph", "launch", "demo", "check-tasks", "bench", "collect", "train", "eval", "dataset", "lam"]
+NOT_IN_THIS_RELEASE = ["eval"]
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)

@@ -6,8 +6,12 @@ See docs/LAM.md. Quick start:
     module = LamModule(lam_preset("tiny"))
     step = forward_batch(module, batch)          # a collated WindowDataset batch
     step.loss.backward()
+
+Training, checkpoints and checks (docs/LAM.md "Training"): `resolve_run_config`, `train_lam`, `load_lam`,
+`visualize`, `export_tokens`.
 """
 
+from ssm_vla.lam.checkpoint import LamRunError, open_checkpoint
 from ssm_vla.lam.config import (
     ABLATIONS,
     ARCHITECTURE_FIELDS,
@@ -42,12 +46,55 @@ from ssm_vla.lam.module import (
 )
 from ssm_vla.lam.quantizer import VectorQuantizer
 from ssm_vla.lam.schedule import build_optimizer, build_scheduler, warmup_cosine
+from ssm_vla.lam.tokens import export_tokens
+from ssm_vla.lam.train import (
+    LamTrainingError,
+    TrainConfig,
+    load_lam,
+    resolve_run_config,
+    train_lam,
+)
+from ssm_vla.lam.visualize import visualize
 
 __all__ = [
-    "ABLATIONS", "ARCHITECTURE_FIELDS", "PRESETS", "LamCheckpointError", "LamConfig", "LamConfigError",
-    "LamDecoder", "LamEncoder", "LamError", "LamInputError", "LamLossError", "LamModule", "LamStep",
-    "LatentActionModel", "VectorQuantizer", "architecture_mismatches", "build_frozen_encoder", "build_optimizer",
-    "build_scheduler", "depth_absrel", "encoder_attention_mask", "forward_batch", "frames_from_batch",
-    "gradient_aware_log_depth_loss", "lam_config_from_mapping", "lam_preset", "linear_probe_r2", "psnr",
-    "reconstruction_loss", "token_features", "warmup_cosine",
+    "ABLATIONS",
+    "ARCHITECTURE_FIELDS",
+    "PRESETS",
+    "LamCheckpointError",
+    "LamConfig",
+    "LamConfigError",
+    "LamDecoder",
+    "LamEncoder",
+    "LamError",
+    "LamInputError",
+    "LamLossError",
+    "LamModule",
+    "LamRunError",
+    "LamStep",
+    "LamTrainingError",
+    "LatentActionModel",
+    "TrainConfig",
+    "VectorQuantizer",
+    "architecture_mismatches",
+    "build_frozen_encoder",
+    "build_optimizer",
+    "build_scheduler",
+    "depth_absrel",
+    "encoder_attention_mask",
+    "export_tokens",
+    "forward_batch",
+    "frames_from_batch",
+    "gradient_aware_log_depth_loss",
+    "lam_config_from_mapping",
+    "lam_preset",
+    "linear_probe_r2",
+    "load_lam",
+    "open_checkpoint",
+    "psnr",
+    "reconstruction_loss",
+    "resolve_run_config",
+    "token_features",
+    "train_lam",
+    "visualize",
+    "warmup_cosine",
 ]

@@ -7,7 +7,10 @@ batch collapses easily onto a handful of codes; EMA updates alone do not bring a
 receives an assignment, so its average never moves), the restart does. The encoder is pulled towards its codes
 by the commitment loss beta * ||z_e - sg(z_q)||^2. The codebook is initialised from the first training batch.
 
-EMA statistics are per process: with data-parallel training they would need an all-reduce (not done here).
+Data parallel (torch.distributed initialised, world size > 1): each step's per-code counts and sums are
+all-reduced (summed) before the EMA update, so every rank applies the update of the global batch, and the
+codebook after initialisation and after a dead-code restart (rows drawn from rank 0's batch) is broadcast from
+rank 0. The ranks' codebooks therefore stay identical, as DDP keeps their weights identical.
 """
 
 from __future__ import annotations
@@ -29,6 +32,19 @@ class QuantizerOutput:
     perplexity: torch.Tensor  # scalar: exp(entropy of this batch's code usage); 1 = one code, K = uniform
     codes_used: torch.Tensor  # scalar int: distinct codes in this batch
     restarted: int  # codes restarted by this call (training only)
+
+
+def _world() -> int:
+    import torch.distributed as dist
+
+    return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
+
+
+def _sync_from_rank0(*buffers: torch.Tensor) -> None:
+    import torch.distributed as dist
+
+    for buffer in buffers:
+        dist.broadcast(buffer, src=0)
 
 
 class VectorQuantizer(nn.Module):
@@ -71,13 +87,22 @@ class VectorQuantizer(nn.Module):
         self.ema_count.fill_(share)
         self.ema_sum.copy_(picks * share)
         self.initialised.fill_(True)
+        if _world() > 1:
+            self.ema_count.mul_(_world())  # the EMA counts count the global batch (see _update)
+            _sync_from_rank0(self.codebook, self.ema_count, self.ema_sum)
 
     @torch.no_grad()
     def _update(self, flat: torch.Tensor, indices: torch.Tensor) -> int:
         cfg = self.config
         onehot = F.one_hot(indices, self.size).to(flat.dtype)
-        self.ema_count.mul_(cfg.ema_decay).add_(onehot.sum(0), alpha=1 - cfg.ema_decay)
-        self.ema_sum.mul_(cfg.ema_decay).add_(onehot.t() @ flat, alpha=1 - cfg.ema_decay)
+        counts, sums = onehot.sum(0), onehot.t() @ flat
+        if _world() > 1:  # data parallel: the EMA follows the global batch on every rank
+            import torch.distributed as dist
+
+            dist.all_reduce(counts)
+            dist.all_reduce(sums)
+        self.ema_count.mul_(cfg.ema_decay).add_(counts, alpha=1 - cfg.ema_decay)
+        self.ema_sum.mul_(cfg.ema_decay).add_(sums, alpha=1 - cfg.ema_decay)
         total = self.ema_count.sum()
         smoothed = (self.ema_count + cfg.ema_epsilon) / (total + self.size * cfg.ema_epsilon) * total
         self.codebook.copy_(self.ema_sum / smoothed[:, None])
@@ -90,6 +115,8 @@ class VectorQuantizer(nn.Module):
             self.codebook[dead] = picks
             self.ema_count[dead] = share
             self.ema_sum[dead] = picks * share
+            if _world() > 1:  # `dead` is the same on every rank (global EMA); the picks are rank 0's
+                _sync_from_rank0(self.codebook, self.ema_count, self.ema_sum)
         return count
 
     def forward(self, z: torch.Tensor) -> QuantizerOutput:

@@ -6,10 +6,20 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from ssm_vla_policy.cli import bench_commands, collect_command, dataset_commands, doctor, graph_commands, pending, sim_commands
+from ssm_vla_policy.cli import (
+    bench_commands,
+    collect_command,
+    dataset_commands,
+    doctor,
+    graph_commands,
+    lam_commands,
+    pending,
+    sim_commands,
+)
 from ssm_vla_policy.cli.output import CliError, CommandResult, json_stdout, write_json
 
-_MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, pending)
+_MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, lam_commands,
+            pending)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,7 +44,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         with json_stdout() as out:
             result = _run(args, name)
-            write_json(out, result.data)
+            if result.data is not None:  # None: a torchrun rank other than 0, which leaves the report to rank 0
+                write_json(out, result.data)
     else:
         result = _run(args, name)
         if result.text:

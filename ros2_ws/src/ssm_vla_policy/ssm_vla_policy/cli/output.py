@@ -24,7 +24,7 @@ class CliError(Exception):
 
 @dataclass
 class CommandResult:
-    data: dict[str, Any]  # the --json object
+    data: dict[str, Any] | None  # the --json object (None: print nothing, e.g. a torchrun rank other than 0)
     text: str = ""  # what a person reads without --json
     exit_code: int = 0
 

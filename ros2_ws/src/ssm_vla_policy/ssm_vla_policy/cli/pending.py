@@ -11,7 +11,6 @@ import argparse
 from ssm_vla_policy.cli.output import CliError
 
 PENDING = {
-    "train": ("train Farsighted-LAM or SSM-VLA on a dataset", "the Farsighted-LAM and SSM-VLA training code"),
     "eval": ("closed-loop sim evaluation of a policy: tasks, task chains, success rates", "sim-in-the-loop evaluation"),
 }
 

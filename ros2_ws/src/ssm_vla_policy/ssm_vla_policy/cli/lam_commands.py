@@ -1,0 +1,124 @@
+"""`ssm-vla train lam` and `ssm-vla lam visualize|tokens`: Farsighted-LAM training and its checks.
+
+Thin: the logic is in ssm_vla.lam.train / visualize / tokens (ROS-free). Under `torchrun --nproc_per_node=K`
+the same `train lam` command trains data parallel; only rank 0 prints (its --json object is the only one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from ssm_vla_policy.cli.output import CliError, CommandResult
+
+
+def _errors():
+    from safetensors import SafetensorError
+    from ssm_vla.data.dataset import DatasetError
+    from ssm_vla.lam.config import LamError
+
+    return (LamError, DatasetError, SafetensorError)
+
+
+def _rank() -> int:
+    return int(os.environ.get("RANK", "0"))
+
+
+def _train(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.lam.train import finite_figures, resolve_run_config, train_lam
+
+    try:
+        if args.config is None and not args.resume:
+            raise CliError("--config is needed (a preset: tiny, paper; or a YAML file) unless --resume")
+        lam = train = None
+        if args.config is not None:
+            lam, train = resolve_run_config(args.config, args.set or (), args.ablation or (), args.steps)
+        elif args.set or args.ablation or args.steps:
+            raise CliError("--set, --ablation and --steps need --config (with --resume: the same config as the run)")
+        result = train_lam(lam, train, args.data, args.out, resume=args.resume, until=args.until,
+                           progress=not args.no_progress, device=args.device)
+    except _errors() as exc:
+        raise CliError(str(exc)) from None
+    if _rank() != 0:
+        return CommandResult(None)  # torchrun: rank 0 reports for the run
+    figures = finite_figures(result.figures)
+    data = {"ok": True, "run": str(result.run_dir), "checkpoint": str(result.checkpoint),
+            "curves": str(result.run_dir / "curves.png"), "metrics": str(result.run_dir / "metrics.jsonl"), **figures}
+    f = {k: (f"{v:.4g}" if isinstance(v, float) else str(v)) for k, v in figures.items()}
+    text = (f"trained {f['steps']}/{f['total_steps']} steps -> {result.checkpoint}\n"
+            f"  loss {f['loss_first']} -> {f['loss_last']}; val PSNR {f['val_psnr_rgb']} dB (copy baseline "
+            f"{f['val_psnr_rgb_copy_baseline']} dB); depth AbsRel {f['val_depth_absrel']}; perplexity "
+            f"{f['codebook_perplexity']}, codes used {f['codes_used']}/{f['codebook_size']}; action probe R^2 "
+            f"{f['action_probe_r2']}; {f['samples_per_s']} samples/s\n  curves: {result.run_dir / 'curves.png'}")
+    return CommandResult(data, text)
+
+
+def _visualize(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.lam.visualize import visualize
+
+    try:
+        out = visualize(args.ckpt, args.data, args.out, windows=args.windows, split=args.split, camera=args.camera)
+    except _errors() as exc:
+        raise CliError(str(exc)) from None
+    return CommandResult({"ok": True, "out": str(out.path), "windows": out.windows, "camera": out.camera,
+                          "psnr_rgb": out.psnr_rgb, "psnr_rgb_copy": out.psnr_rgb_copy},
+                         f"wrote {out.path} ({len(out.windows)} windows, camera {out.camera})")
+
+
+def _tokens(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.lam.tokens import export_tokens
+
+    try:
+        report = export_tokens(args.ckpt, args.data, args.out, progress=not args.json)
+    except _errors() as exc:
+        raise CliError(str(exc)) from None
+    return CommandResult({"ok": True, **report}, f"wrote {report['tokens']} and {report['index']}: "
+                                                 f"{report['windows']} windows of {report['episodes']} episodes")
+
+
+def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    train = subparsers.add_parser("train", parents=[common], help="train Farsighted-LAM on a dataset",
+                                  description="Training. `train lam`: the Farsighted Latent Action Model.")
+    models = train.add_subparsers(dest="train_model", metavar="MODEL", required=True)
+    lam = models.add_parser(
+        "lam", parents=[common], help="train the Farsighted-LAM (single process or under torchrun)",
+        description="Train a Farsighted-LAM: progress bar, periodic validation, checkpoints in OUT/checkpoints "
+                    "(OUT/last = the last good one), OUT/metrics.jsonl and OUT/curves.png. The same command "
+                    "under `torchrun --nproc_per_node=K` trains data parallel.")
+    lam.add_argument("--config", help="preset name (tiny, paper) or a YAML file {preset, lam: {...}, train: {...}}")
+    lam.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                     help="override one field, e.g. lam.future=1, lam.optim.lr=3e-4, train.val_every=50 (repeatable)")
+    lam.add_argument("--ablation", action="append", metavar="NAME",
+                     help="the paper's ablations: one_frame (N=1), no_depth (repeatable)")
+    lam.add_argument("--data", required=True, help="dataset directory (ssm-vla dataset build)")
+    lam.add_argument("--out", required=True, help="run directory (new, or an existing run with --resume)")
+    lam.add_argument("--steps", type=int, help="total optimiser steps (lam.optim.total_steps; the schedule follows)")
+    lam.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    lam.add_argument("--until", type=int, metavar="STEP",
+                     help="stop after STEP (a checkpoint is written); continue later with --resume")
+    lam.add_argument("--device", help="cpu, cuda, cuda:0 (default: cuda when available)")
+    lam.add_argument("--no-progress", action="store_true", help="no progress bar")
+    lam.set_defaults(handler=_train)
+
+    parser = subparsers.add_parser("lam", parents=[common], help="look at a trained Farsighted-LAM, export its tokens",
+                                   description="Checks of a trained LAM: the reconstruction figure, token export.")
+    commands = parser.add_subparsers(dest="lam_command", metavar="ACTION", required=True)
+    vis = commands.add_parser(
+        "visualize", parents=[common], help="the paper's figure: frames, futures, reconstructions, differences",
+        description="Current frame, ground-truth future keyframes, their reconstructions from the encoded latent "
+                    "tokens and the absolute differences, RGB and depth, for validation windows.")
+    vis.add_argument("--ckpt", required=True, help="run directory (its last checkpoint) or a checkpoint directory")
+    vis.add_argument("--data", required=True, help="dataset directory")
+    vis.add_argument("--out", required=True, help="FILE.png")
+    vis.add_argument("--windows", type=int, default=3, help="windows to draw (spread over the split)")
+    vis.add_argument("--split", default="val", choices=["val", "train"])
+    vis.add_argument("--camera", help="camera (default: the LAM's first)")
+    vis.set_defaults(handler=_visualize)
+    tok = commands.add_parser(
+        "tokens", parents=[common], help="export the latent action tokens of every window of a dataset",
+        description="Latent tokens (N x tokens_per_frame per window) of every episode: FILE (safetensors) + "
+                    "FILE's .json index. Layout: docs/LAM.md 'Token export'.")
+    tok.add_argument("--ckpt", required=True, help="run directory or checkpoint directory")
+    tok.add_argument("--data", required=True, help="dataset directory")
+    tok.add_argument("--out", required=True, help="FILE.safetensors (FILE.json is written beside it)")
+    tok.set_defaults(handler=_tokens)
