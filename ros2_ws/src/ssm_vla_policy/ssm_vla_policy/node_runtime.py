@@ -103,6 +103,12 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A SIGINT/SIGTERM shuts the context down under a message take that is already under way,
+        # and rclpy 7.1 reports that as a RuntimeError from take_message: that is the shutdown
+        # asked for, not a failure. While the context is still up it is a real error.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
