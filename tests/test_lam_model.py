@@ -10,6 +10,7 @@ from lam_helpers import single_thread, tiny_config
 from ssm_vla.config import to_mapping
 from ssm_vla.lam import (
     LamCheckpointError,
+    LamConfigError,
     LamDecoder,
     LamInputError,
     LatentActionModel,
@@ -165,3 +166,21 @@ def test_state_dict_with_wrong_shapes_missing_and_extra_keys_names_them():
     assert message.startswith("ckpt.safetensors: state dict does not fit the model")
     assert "missing keys (1): decoder.head.bias" in message and "unexpected keys (1): encoder.renamed" in message
     assert "quantizer.codebook: file (32, 8) vs model (32, 16)" in message
+
+
+def test_a_residual_decoder_with_a_silent_head_copies_the_current_frame():
+    model = _model({"transformer": {"decoder_residual": True}})
+    with torch.no_grad():
+        model.decoder.head.weight.zero_()
+        model.decoder.head.bias.zero_()
+    features, rgb = _inputs(model.config)
+    rgb = rgb.clamp(0.01, 0.99)
+    with torch.no_grad():
+        out = model(features, rgb)
+    for k in range(model.config.future):  # z only has to explain what changes
+        torch.testing.assert_close(out.rgb[:, k], rgb, atol=1e-5, rtol=0)
+
+
+def test_a_residual_decoder_needs_the_current_pixels():
+    with pytest.raises(LamConfigError, match="decoder_residual needs"):
+        tiny_config({"transformer": {"decoder_residual": True, "decoder_pixel_input": False}})

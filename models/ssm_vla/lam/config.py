@@ -60,6 +60,9 @@ class TransformerConfig:
     # The decoder sees the current frame s_t^rgb as pixels (patch-embedded) beside its frozen features:
     # Psi_S(s_t^rgb, z_{t+k}) in the paper. Without pixels it can only paint what the frozen features keep.
     decoder_pixel_input: bool = True
+    # The decoder predicts a change of the current frame instead of a new image: RGB = sigmoid(logit(s_t^rgb) +
+    # head), so at initialisation (head ~ 0) it copies s_t and z only has to explain what moves. Needs the pixels.
+    decoder_residual: bool = False
 
 
 @dataclass(frozen=True)
@@ -148,6 +151,9 @@ class LamConfig:
             raise LamConfigError(f"LamConfig.image_size must be >= 32 (LPIPS needs 32x32), got {self.image_size}")
         if t.d_model % t.heads:
             raise LamConfigError(f"transformer.d_model {t.d_model} is not divisible by transformer.heads {t.heads}")
+        if t.decoder_residual and not t.decoder_pixel_input:
+            raise LamConfigError("transformer.decoder_residual needs transformer.decoder_pixel_input (it adds the "
+                                 "prediction to the current frame's pixels)")
         if not 0.0 <= t.dropout < 1.0:
             raise LamConfigError(f"transformer.dropout must be in [0, 1), got {t.dropout}")
         if not 0.0 < q.ema_decay < 1.0:
@@ -190,7 +196,7 @@ ARCHITECTURE_FIELDS: tuple[str, ...] = (
     "image_size", "future", "tokens_per_frame", "depth_supervision",
     "image_encoder.name", "image_encoder.feature_dim", "image_encoder.feature_stride",
     "transformer.d_model", "transformer.heads", "transformer.encoder_layers", "transformer.decoder_layers",
-    "transformer.ff_dim", "transformer.decoder_patch", "transformer.decoder_pixel_input",
+    "transformer.ff_dim", "transformer.decoder_patch", "transformer.decoder_pixel_input", "transformer.decoder_residual",
     "quantizer.codebook_size", "quantizer.code_dim",
 )
 

@@ -37,6 +37,9 @@ from ssm_vla.lam.quantizer import QuantizerOutput, VectorQuantizer
 from ssm_vla.state_dicts import state_dict_problems
 
 
+_RESIDUAL_EPS = 1e-3  # current pixels are clamped to [eps, 1 - eps] before the logit (|logit| <= 6.9)
+
+
 class LamInputError(LamError):
     """Inputs of the wrong shape, size, dtype or layout (names the tensor, what came and what was expected)."""
 
@@ -199,7 +202,11 @@ class LamDecoder(nn.Module):
         out = self.head(self.transformer(sequence)[:, : g * g])  # (B, g*g, p*p*C)
         image = out.reshape(b, g, g, p, p, self.out_channels).permute(0, 5, 1, 3, 2, 4).reshape(
             b, self.out_channels, s, s)
-        rgb = torch.sigmoid(image[:, :3])
+        if cfg.transformer.decoder_residual:  # a change of s_t in logit space: head = 0 copies the current frame
+            base = torch.logit(current_rgb.clamp(_RESIDUAL_EPS, 1.0 - _RESIDUAL_EPS))
+            rgb = torch.sigmoid(base + image[:, :3])
+        else:
+            rgb = torch.sigmoid(image[:, :3])
         depth = F.softplus(image[:, 3]) + 1e-3 if cfg.depth_supervision else None
         return DecoderOutput(rgb=rgb, depth=depth)
 
