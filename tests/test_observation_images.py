@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from ssm_vla_policy.observation.images import (
+from ssm_vla.images import (
     decode_color,
     decode_depth,
     encode_32fc1,

@@ -26,6 +26,7 @@ import numpy as np
 from ssm_vla.action_space import actions_from_poses, get_action_space
 from ssm_vla.data.bags import BagError
 from ssm_vla.data.episode_metadata import EpisodeMetadata
+from ssm_vla.images import decode_color, decode_depth
 from ssm_vla.interface import (
     ARM_JOINT_NAMES,
     DRIVER,
@@ -84,29 +85,24 @@ def _problem(source: str, topic: str, message: str) -> BagError:
 
 
 def decode_rgb(image, source: str, topic: str) -> np.ndarray:
+    """An Observation's colour image as (H, W, 3) uint8; Observations carry rgb8 only (CameraFrame.msg)."""
     if image.encoding != "rgb8":
         raise _problem(source, topic, f"colour image encoding {image.encoding!r}, expected 'rgb8'")
-    return _rows(image, 3, source, topic).reshape(image.height, image.width, 3)
+    try:
+        return decode_color(image, topic)
+    except ValueError as exc:
+        raise _problem(source, topic, str(exc)) from None
 
 
 def decode_depth_mm(image, source: str, topic: str) -> np.ndarray:
+    """An Observation's depth image (32FC1 metres) as (H, W) uint16 millimetres, 0 = no return."""
     if image.encoding != "32FC1":
         raise _problem(source, topic, f"depth image encoding {image.encoding!r}, expected '32FC1' (metres)")
-    metres = _rows(image, 4, source, topic).view(">f4" if image.is_bigendian else "<f4")
-    metres = metres.reshape(image.height, image.width)
-    mm = np.nan_to_num(metres, nan=0.0, posinf=0.0, neginf=0.0) * DEPTH_SCALE_MM
-    return np.clip(np.rint(mm), 0, np.iinfo(np.uint16).max).astype(np.uint16)
-
-
-def _rows(image, bytes_per_pixel: int, source: str, topic: str) -> np.ndarray:
-    """The pixel bytes without row padding, (height, width * bytes_per_pixel) uint8."""
-    data = np.asarray(image.data, dtype=np.uint8)
-    row = image.width * bytes_per_pixel
-    if image.step < row or data.size != image.step * image.height:
-        raise _problem(source, topic, f"{image.encoding} image {image.width}x{image.height} with step {image.step} "
-                                      f"has {data.size} bytes, expected {image.step * image.height}")
-    rows = data.reshape(image.height, image.step)[:, :row]
-    return np.ascontiguousarray(rows)
+    try:
+        metres = decode_depth(image, topic)  # invalid pixels (NaN, inf, <= 0) are already 0
+    except ValueError as exc:
+        raise _problem(source, topic, str(exc)) from None
+    return np.clip(np.rint(metres * DEPTH_SCALE_MM), 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 
 def _joint_vector(state, source: str, topic: str) -> np.ndarray:

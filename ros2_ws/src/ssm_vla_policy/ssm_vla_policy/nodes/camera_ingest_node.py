@@ -41,7 +41,7 @@ from ssm_vla_policy.node_runtime import (
 from ssm_vla_policy.nodes.health import stream_status
 from ssm_vla_policy.observation.assemble import ZERO_K, ZERO_P, CameraProcessor, pose_of
 from ssm_vla_policy.observation.config import IngestConfig
-from ssm_vla_policy.observation.images import encode_32fc1, encode_rgb8
+from ssm_vla.images import encode_32fc1, encode_rgb8
 from ssm_vla_policy.observation.sync import ApproximateTimeSync, MatchedSet
 from ssm_vla_policy.stream_monitor import StreamMonitor
 from ssm_vla_policy.transport import keep_large_buffers_in_heap

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ssm_vla_policy.observation.images import NO_DEPTH, decode_color, decode_depth, unchanged_depth, unchanged_rgb8
+from ssm_vla.images import NO_DEPTH, decode_color, decode_depth, unchanged_depth, unchanged_rgb8
 from ssm_vla_policy.observation.resize import (
     CropResize,
     adjust_intrinsics,
