@@ -1,4 +1,4 @@
-"""The reconstruction loss as the paper states it, the gradient-aware depth loss, metrics, the action probe."""
+"""The reconstruction loss as the paper states it, the gradient-aware depth loss, the image metrics."""
 
 from __future__ import annotations
 
@@ -10,12 +10,11 @@ from lam_helpers import frozen_parts, single_thread
 from ssm_vla.lam import (
     LamLossError,
     gradient_aware_log_depth_loss,
-    linear_probe_r2,
     reconstruction_loss,
 )
 from ssm_vla.lam.config import LossConfig
 from ssm_vla.lam.losses import rgb_gradient_weight
-from ssm_vla.lam.metrics import depth_absrel, psnr, token_features
+from ssm_vla.lam.metrics import depth_absrel, psnr
 
 pytestmark = pytest.mark.usefixtures(single_thread.__name__)
 
@@ -130,14 +129,3 @@ def test_depth_absrel_uses_valid_pixels_only():
     target = torch.tensor([[2.0, 0.0], [4.0, 1.0]])
     pred = torch.tensor([[3.0, 9.0], [4.0, 1.5]])
     assert float(depth_absrel(pred, target)) == pytest.approx((0.5 + 0.0 + 0.5) / 3)
-
-
-def test_action_probe_finds_a_linear_relation_and_none_in_noise():
-    g = torch.Generator().manual_seed(0)
-    indices = torch.randint(0, 8, (400, 2, 2), generator=g)
-    x = token_features(indices, 8)
-    weights = torch.randn(x.shape[1], 3, generator=g)
-    y = x @ weights
-    assert linear_probe_r2(x[:300], y[:300], x[300:], y[300:]) > 0.99
-    noise = torch.randn(400, 3, generator=g)
-    assert linear_probe_r2(x[:300], noise[:300], x[300:], noise[300:]) < 0.1

@@ -184,3 +184,36 @@ def test_a_residual_decoder_with_a_silent_head_copies_the_current_frame():
 def test_a_residual_decoder_needs_the_current_pixels():
     with pytest.raises(LamConfigError, match="decoder_residual needs"):
         tiny_config({"transformer": {"decoder_residual": True, "decoder_pixel_input": False}})
+
+
+@pytest.mark.parametrize("frame", [1, 2, 3])
+def test_with_frame_differences_keyframe_m_still_reaches_only_latents_m_and_later(frame):
+    model = _model({"transformer": {"encoder_frame_difference": True}})
+    features, _ = _inputs(model.config)
+    perturbed = features.clone()
+    perturbed[:, frame] += torch.randn_like(perturbed[:, frame])
+    with torch.no_grad():
+        a, b = model.encoder(features), model.encoder(perturbed)
+    assert torch.equal(a[:, : frame - 1], b[:, : frame - 1])
+    assert not torch.allclose(a[:, frame - 1], b[:, frame - 1])
+
+
+def test_frame_differences_are_an_input_the_plain_encoder_does_not_have():
+    plain, with_diff = _model(), _model({"transformer": {"encoder_frame_difference": True}})
+    extra = set(with_diff.state_dict()) - set(plain.state_dict())
+    assert extra == {"encoder.difference_norm.weight", "encoder.difference_norm.bias",
+                     "encoder.difference_proj.weight", "encoder.difference_proj.bias"}
+
+
+def test_a_latent_added_to_every_decoder_token_changes_every_patch():
+    model = _model({"transformer": {"decoder_latent_add": True}})
+    features, rgb = _inputs(model.config)
+    cfg = model.config
+    z = torch.randn(2, cfg.tokens_per_frame, cfg.quantizer.code_dim)
+    with torch.no_grad():
+        model.decoder.latent_add.weight.mul_(100.0)  # make the direct path dominate
+        a = model.decoder(features[:, 0], rgb, z).rgb
+        b = model.decoder(features[:, 0], rgb, z + 1.0).rgb
+    p = cfg.decoder_patch
+    changed = (a - b).abs().reshape(2, 3, cfg.decoder_grid, p, cfg.decoder_grid, p).amax(dim=(1, 3, 5))
+    assert bool((changed > 0).all())  # every decoder patch of every image moved with z

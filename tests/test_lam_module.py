@@ -18,6 +18,7 @@ from ssm_vla.lam import (
     frames_from_batch,
     lam_preset,
 )
+from ssm_vla.lam.metrics import psnr
 
 pytestmark = pytest.mark.usefixtures(single_thread.__name__)
 
@@ -31,6 +32,19 @@ def test_forward_batch_returns_the_loss_and_every_per_batch_figure():
             "tokens_per_frame"} <= set(step.metrics)
     assert step.metrics["tokens_per_frame"] == 4 and 1 <= step.metrics["codes_used"] <= 32
     assert step.output.indices.shape == (4, 3, 4)
+
+
+def test_in_eval_mode_the_decoder_is_also_scored_with_another_windows_latents():
+    module = tiny_module()
+    assert "psnr_rgb_other_z" not in forward_batch(module, shifted_windows()).metrics  # no cost in training
+    module.eval()
+    step = forward_batch(module, shifted_windows())
+    other = module.model.decode(step.frames.features if step.frames.features is not None else
+                                module.encode_frames(torch.cat([step.frames.current_rgb[:, None],
+                                                                step.frames.future_rgb], 1))[:, 0],
+                                step.frames.current_rgb, step.output.quantized.roll(2, 0))
+    expected = float(psnr(other.rgb, step.frames.future_rgb))
+    assert step.metrics["psnr_rgb_other_z"] == pytest.approx(expected, rel=1e-5)
 
 
 def test_current_frame_is_the_last_history_frame_and_targets_are_the_keyframes():

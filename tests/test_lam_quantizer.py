@@ -96,3 +96,13 @@ def test_perplexity_and_codes_used_describe_the_batch():
 def test_lookup_refuses_indices_outside_the_codebook():
     with pytest.raises(ValueError, match="code indices must be in 0..7, got 0..8"):
         _vq().lookup(torch.tensor([0, 8]))
+
+
+def test_a_normalising_quantiser_keeps_unit_codes_and_quantises_by_direction():
+    vq = _vq(normalize=True).train()
+    out = vq(torch.randn(64, 4) * 7 + 3)
+    assert torch.allclose(vq.codebook.norm(dim=1), torch.ones(8), atol=1e-5)
+    assert torch.allclose(out.quantized.norm(dim=-1), torch.ones(64), atol=1e-5)
+    vq.eval()
+    z = vq.codebook[2:3] * 50.0  # far along code 2's direction: still code 2
+    assert vq(z).indices.tolist() == [2]

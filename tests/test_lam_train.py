@@ -18,15 +18,22 @@ from ssm_vla.data.dataset import Dataset, DatasetConfig, build_dataset, find_bag
 from ssm_vla.lam import LamCheckpointError, LamConfigError, LamInputError
 from ssm_vla.lam.checkpoint import LamRunError
 from ssm_vla.lam.tokens import export_tokens
-from ssm_vla.lam.train import LamTrainingError, load_lam, resolve_run_config, train_lam
+from ssm_vla.lam.train import (
+    LamTrainingError,
+    load_lam,
+    probe_checkpoint,
+    resolve_run_config,
+    train_lam,
+)
 from ssm_vla.lam.visualize import visualize
 from synthetic_bags import Recipe, write_episode
 
 pytestmark = pytest.mark.usefixtures(single_thread.__name__)
 
-FIGURES = ["loss_first", "loss_last", "val_psnr_rgb", "val_psnr_rgb_copy_baseline", "val_depth_absrel",
-           "codebook_perplexity", "codes_used", "tokens_per_frame", "frames", "codebook_size", "action_probe_r2",
-           "samples_per_s", "steps"]
+FIGURES = ["loss_first", "loss_last", "val_psnr_rgb", "val_psnr_rgb_copy_baseline", "val_psnr_rgb_other_z",
+           "val_lpips", "val_lpips_copy_baseline", "val_depth_absrel", "codebook_perplexity", "codes_used", "tokens_per_frame", "frames", "codebook_size",
+           "action_probe_r2", "action_probe_r2_translation", "action_probe_r2_rotation", "action_probe_r2_gripper",
+           "action_probe_r2_train", "action_probe_ridge", "samples_per_s", "steps"]
 SMALL = ["lam.optim.batch_size=4", "train.val_every=10", "train.checkpoint_every=10", "train.val_batches=2",
          "train.keep_checkpoints=0"]
 
@@ -186,6 +193,20 @@ def test_tokens_are_exported_per_episode_and_step(trained, data, tmp_path):
         assert t.shape == (entry["length"] - 9, 1, 3, 4) and t.dtype == torch.uint8  # N*K = 9 steps of future
         assert int(t.max()) < index["codebook_size"] == 32
     assert (index["future"], index["stride"], index["tokens_per_frame"], index["cameras"]) == (3, 3, 4, ["scene"])
+
+
+def test_the_probe_of_a_checkpoint_is_the_probe_training_reported(trained, data):
+    result = probe_checkpoint(trained.run_dir, data, progress=False, frozen=frozen_parts())
+    assert result.figures() == {k: v for k, v in trained.figures.items() if k.startswith("action_probe")}
+
+
+def test_lam_probe_on_the_command_line_prints_the_figures(trained, data):
+    result = single_json_object(ssm_vla("lam", "probe", "--ckpt", str(trained.run_dir), "--data", str(data),
+                                        "--json", timeout=240).stdout)
+    assert result["ok"] is True
+    assert result["action_probe_r2"] == pytest.approx(trained.figures["action_probe_r2"], abs=1e-6)
+    missing = ssm_vla("lam", "probe", "--ckpt", str(trained.run_dir / "nope"), "--data", str(data), timeout=240)
+    assert missing.returncode != 0 and "nope" in missing.stderr.strip().splitlines()[-1]
 
 
 def test_train_lam_on_the_command_line_prints_one_json_object(data, tmp_path):

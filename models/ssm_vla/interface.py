@@ -1,4 +1,5 @@
-"""Names the whole stack agrees on: topics, the camera set, the Piper driver's joint names.
+"""Names the whole stack agrees on: topics, the camera set, the Piper driver's joint names, and
+the one reader of a joint state by those names (joint_positions).
 
 One source of truth: ROS nodes, the launcher, the recorder and the bag readers in this package all
 take these names from here. Topic names are relative (no leading slash) so that a namespace or a
@@ -7,7 +8,10 @@ remapping moves a whole robot's graph at once.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 # The AgileX Piper driver (piper_ros, piper_ctrl_single_node) reports and accepts these names;
 # position of "gripper" is the finger opening in metres.
@@ -76,3 +80,34 @@ def observation_topic(camera: str, stream: str) -> str:
     (cropped and resized, rgb8 / 32FC1 metres), for viewers: same layout as camera_topic, under
     observation/ instead of cameras/."""
     return "observation/" + camera_topic(camera, stream).removeprefix("cameras/")
+
+
+class JointStateError(ValueError):
+    """A joint state that does not give one finite position for each wanted joint."""
+
+
+def joint_positions(state, names: Sequence[str] = DRIVER_JOINT_NAMES) -> np.ndarray:
+    """Positions of `names`, in that order, from a sensor_msgs/JointState: an rclpy message or a
+    rosbags-deserialised one (anything with `.name` and `.position` sequences).
+
+    Looked up by name, as the message's order is not part of the driver's interface. Raises
+    JointStateError, its message beginning "joint state", when a wanted joint is missing or named
+    twice, when there are fewer positions than names, or when a wanted position is NaN/Inf.
+    """
+    given = list(state.name)
+    index = {name: i for i, name in enumerate(given)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise JointStateError(f"joint state without {', '.join(missing)}")
+    twice = [n for n in names if given.count(n) > 1]
+    if twice:  # which of the positions is meant is anyone's guess
+        raise JointStateError(f"joint state names {', '.join(twice)} more than once")
+    # The message's arrays are parallel: with positions missing, none of them can be trusted to line up.
+    if len(state.position) < len(given):
+        raise JointStateError(f"joint state with {len(state.position)} positions for {len(given)} names")
+    values = np.asarray(state.position, dtype=float)[[index[n] for n in names]]
+    bad = ~np.isfinite(values)
+    if bad.any():
+        listed = ", ".join(f"{n}={v}" for n, v, b in zip(names, values, bad) if b)
+        raise JointStateError(f"joint state with NaN/Inf positions: {listed}")
+    return values

@@ -30,9 +30,10 @@ from ssm_vla.images import decode_color, decode_depth
 from ssm_vla.interface import (
     ARM_JOINT_NAMES,
     DRIVER,
-    DRIVER_JOINT_NAMES,
     GRIPPER_JOINT_NAME,
     STACK,
+    JointStateError,
+    joint_positions,
 )
 from ssm_vla.robot.kinematics import PiperKinematics
 
@@ -105,17 +106,6 @@ def decode_depth_mm(image, source: str, topic: str) -> np.ndarray:
     return np.clip(np.rint(metres * DEPTH_SCALE_MM), 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 
-def _joint_vector(state, source: str, topic: str) -> np.ndarray:
-    index = {name: i for i, name in enumerate(state.name)}
-    missing = [n for n in DRIVER_JOINT_NAMES if n not in index]
-    if missing:
-        raise _problem(source, topic, f"joint state without {', '.join(missing)}")
-    values = np.array([state.position[index[n]] for n in DRIVER_JOINT_NAMES], dtype=float)
-    if not np.all(np.isfinite(values)):
-        raise _problem(source, topic, "joint state with NaN/Inf positions")
-    return values
-
-
 def extract_episode(episode, control_period_s: float, action_space: str,
                     kinematics: PiperKinematics | None = None) -> EpisodeArrays:
     """The arrays of one opened bag (bag_reader.open_episode), or BagError naming file, topic, problem."""
@@ -185,7 +175,10 @@ def extract_episode(episode, control_period_s: float, action_space: str,
             depth.setdefault(frame.name, []).append(metric)
             infos.setdefault(frame.name, {"k": [float(v) for v in frame.info.k], "width": int(frame.info.width),
                                           "height": int(frame.info.height)})
-        proprio[k] = _joint_vector(obs.joint_state, source, observation_topic)
+        try:
+            proprio[k] = joint_positions(obs.joint_state)
+        except JointStateError as exc:
+            raise _problem(source, observation_topic, str(exc)) from None
         instructions.append(obs.instruction)
     status_times = np.array([t for t, _ in statuses])
     status_at = np.clip(np.searchsorted(status_times, grid, side="right") - 1, 0, len(statuses) - 1)

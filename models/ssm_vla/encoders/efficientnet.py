@@ -19,13 +19,15 @@ from ssm_vla.encoders.base import (
 )
 
 # feature_level -> (number of MBConv blocks to run, channels, stride)
-_LEVELS: dict[str, tuple[int, int, int]] = {"stride16": (11, 112, 16), "stride32": (16, 320, 32)}
+_LEVELS: dict[str, tuple[int, int, int]] = {
+    "stride8": (5, 40, 8), "stride16": (11, 112, 16), "stride32": (16, 320, 32)}
 
 
 @dataclass
 class EfficientNetLite0Config:
     """feature_level: "stride16" (default) = output of the last 112-channel block, [B, 112, H/16, W/16];
-    "stride32" = output of the last block, [B, 320, H/32, W/32].
+    "stride32" = output of the last block, [B, 320, H/32, W/32]; "stride8" = output of the last 40-channel
+    block, [B, 40, H/8, W/8] (small frames: 64 px gives an 8x8 grid instead of 4x4).
 
     stride16 is the default because the policy's spatial tokens want a grid like DINOv2's (stride 14):
     a 224 image gives 14x14 tokens instead of 7x7, and mid-level features keep more of the layout

@@ -28,7 +28,7 @@ from ssm_vla.lam.losses import (
     gradient_aware_log_depth_loss,
     reconstruction_loss,
 )
-from ssm_vla.lam.metrics import depth_absrel, linear_probe_r2, psnr, token_features
+from ssm_vla.lam.metrics import depth_absrel, psnr
 from ssm_vla.lam.model import (
     LamCheckpointError,
     LamDecoder,
@@ -43,6 +43,12 @@ from ssm_vla.lam.module import (
     build_frozen_encoder,
     forward_batch,
     frames_from_batch,
+)
+from ssm_vla.lam.probe import (
+    ProbeResult,
+    action_probe_from_tokens,
+    linear_probe_r2,
+    token_features,
 )
 from ssm_vla.lam.quantizer import VectorQuantizer
 from ssm_vla.lam.schedule import build_optimizer, build_scheduler, warmup_cosine
@@ -87,6 +93,8 @@ __all__ = [
     "gradient_aware_log_depth_loss",
     "lam_config_from_mapping",
     "lam_preset",
+    "ProbeResult",
+    "action_probe_from_tokens",
     "linear_probe_r2",
     "load_lam",
     "open_checkpoint",

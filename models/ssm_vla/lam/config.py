@@ -63,6 +63,14 @@ class TransformerConfig:
     # The decoder predicts a change of the current frame instead of a new image: RGB = sigmoid(logit(s_t^rgb) +
     # head), so at initialisation (head ~ 0) it copies s_t and z only has to explain what moves. Needs the pixels.
     decoder_residual: bool = False
+    # Besides the T latent tokens in its sequence, add a projection of z_(t+k) (its T codes concatenated) to
+    # every frame token: the latent reaches each output patch directly instead of only through attention to
+    # 4 of g*g+4 tokens, so early in training the decoder cannot simply learn to ignore it.
+    decoder_latent_add: bool = False
+    # Each frame token of the encoder also gets a projection of v_(t+i) - v_t (its change from the current
+    # frame; zero for the current frame): what moved is then an input, not something 2 layers must learn to
+    # compute. Query k still sees only frames 0..k (v_t is one of them).
+    encoder_frame_difference: bool = False
 
 
 @dataclass(frozen=True)
@@ -77,6 +85,9 @@ class QuantizerConfig:
     # A code whose EMA share of assignments falls below dead_code_threshold / codebook_size (i.e. below 3 %
     # of a uniform share) is restarted from a random encoder output of the current batch.
     dead_code_threshold: float = 0.03
+    # L2-normalise encoder outputs and codes (cosine-similarity lookup, as ViT-VQGAN): the codes cannot sit in a
+    # tight cluster far from the origin, where every z looks the same to the decoder.
+    normalize: bool = False
 
 
 @dataclass(frozen=True)
@@ -197,7 +208,8 @@ ARCHITECTURE_FIELDS: tuple[str, ...] = (
     "image_encoder.name", "image_encoder.feature_dim", "image_encoder.feature_stride",
     "transformer.d_model", "transformer.heads", "transformer.encoder_layers", "transformer.decoder_layers",
     "transformer.ff_dim", "transformer.decoder_patch", "transformer.decoder_pixel_input", "transformer.decoder_residual",
-    "quantizer.codebook_size", "quantizer.code_dim",
+    "transformer.decoder_latent_add", "transformer.encoder_frame_difference",
+    "quantizer.codebook_size", "quantizer.code_dim", "quantizer.normalize",
 )
 
 PRESETS: dict[str, dict[str, Any]] = {

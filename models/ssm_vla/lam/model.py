@@ -122,6 +122,9 @@ class LamEncoder(nn.Module):
         spatial = config.feature_grid ** 2
         self.input_norm = nn.LayerNorm(config.image_encoder.feature_dim)
         self.input_proj = nn.Linear(config.image_encoder.feature_dim, t.d_model)
+        if t.encoder_frame_difference:
+            self.difference_norm = nn.LayerNorm(config.image_encoder.feature_dim)
+            self.difference_proj = nn.Linear(config.image_encoder.feature_dim, t.d_model)
         self.spatial_pos = _embedding(spatial, t.d_model)
         self.temporal_pos = _embedding(config.frames, t.d_model)
         self.queries = _embedding(config.future, config.tokens_per_frame, t.d_model)  # q_1..q_N, T tokens each
@@ -134,7 +137,10 @@ class LamEncoder(nn.Module):
         cfg = self.config
         check_features(features, cfg, cfg.frames, "LAM encoder features")
         b, f, _, h, w = features.shape
-        tokens = self.input_proj(self.input_norm(features.flatten(3).transpose(2, 3)))  # (B, F, S, d)
+        frames = features.flatten(3).transpose(2, 3)  # (B, F, S, C)
+        tokens = self.input_proj(self.input_norm(frames))  # (B, F, S, d)
+        if cfg.transformer.encoder_frame_difference:
+            tokens = tokens + self.difference_proj(self.difference_norm(frames - frames[:, :1]))
         tokens = tokens + self.spatial_pos[None, None] + self.temporal_pos[None, :, None]
         queries = self.queries.expand(b, -1, -1, -1).reshape(b, cfg.future * cfg.tokens_per_frame, -1)
         sequence = torch.cat([tokens.reshape(b, f * h * w, -1), queries], dim=1)
@@ -167,6 +173,8 @@ class LamDecoder(nn.Module):
         self.spatial_pos = _embedding(g * g, t.d_model)
         self.latent_proj = nn.Linear(config.quantizer.code_dim, t.d_model)
         self.latent_pos = _embedding(config.tokens_per_frame, t.d_model)
+        self.latent_add = (nn.Linear(config.tokens_per_frame * config.quantizer.code_dim, t.d_model)
+                           if t.decoder_latent_add else None)
         self.transformer = _transformer(config, t.decoder_layers)
         self.head = nn.Linear(t.d_model, self.out_channels * p * p)  # "unpatchify": token -> its pixel patch
         with torch.no_grad():
@@ -198,6 +206,8 @@ class LamDecoder(nn.Module):
             patches = current_rgb.reshape(b, 3, g, p, g, p).permute(0, 2, 4, 1, 3, 5).reshape(b, g * g, 3 * p * p)
             tokens = tokens + self.pixel_proj(patches)
         tokens = tokens + self.spatial_pos[None]
+        if self.latent_add is not None:
+            tokens = tokens + self.latent_add(latent.flatten(1))[:, None]
         sequence = torch.cat([tokens, self.latent_proj(latent) + self.latent_pos[None]], dim=1)
         out = self.head(self.transformer(sequence)[:, : g * g])  # (B, g*g, p*p*C)
         image = out.reshape(b, g, g, p, p, self.out_channels).permute(0, 5, 1, 3, 2, 4).reshape(

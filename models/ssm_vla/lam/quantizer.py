@@ -80,7 +80,7 @@ class VectorQuantizer(nn.Module):
 
     @torch.no_grad()
     def _initialise(self, flat: torch.Tensor) -> None:
-        picks = _sample_rows(flat, self.size)
+        picks = self._norm(_sample_rows(flat, self.size))
         self.codebook.copy_(picks)
         # Start every code at a uniform share, so none looks dead before it has had a chance.
         share = flat.shape[0] / self.size
@@ -105,24 +105,27 @@ class VectorQuantizer(nn.Module):
         self.ema_sum.mul_(cfg.ema_decay).add_(sums, alpha=1 - cfg.ema_decay)
         total = self.ema_count.sum()
         smoothed = (self.ema_count + cfg.ema_epsilon) / (total + self.size * cfg.ema_epsilon) * total
-        self.codebook.copy_(self.ema_sum / smoothed[:, None])
+        self.codebook.copy_(self._norm(self.ema_sum / smoothed[:, None]))
         # Dead-code restart: a code whose share fell below threshold/K gets a random current encoder output.
         dead = self.ema_count < cfg.dead_code_threshold * total / self.size
         count = int(dead.sum())
         if count:
             picks = _sample_rows(flat, count)
             share = total / self.size
-            self.codebook[dead] = picks
+            self.codebook[dead] = self._norm(picks)
             self.ema_count[dead] = share
             self.ema_sum[dead] = picks * share
             if _world() > 1:  # `dead` is the same on every rank (global EMA); the picks are rank 0's
                 _sync_from_rank0(self.codebook, self.ema_count, self.ema_sum)
         return count
 
+    def _norm(self, x: torch.Tensor) -> torch.Tensor:
+        return F.normalize(x, dim=-1) if self.config.normalize else x
+
     def forward(self, z: torch.Tensor) -> QuantizerOutput:
         if z.shape[-1] != self.config.code_dim:
             raise ValueError(f"quantizer expects vectors of dim {self.config.code_dim}, got shape {tuple(z.shape)}")
-        flat = z.reshape(-1, z.shape[-1])
+        flat = self._norm(z.reshape(-1, z.shape[-1]))
         detached = flat.detach().float()
         if self.training and not bool(self.initialised):
             self._initialise(detached)

@@ -48,7 +48,7 @@ def export_tokens(ckpt: str | Path, data: str | Path, out: str | Path, progress:
         raise LamRunError(f"{dataset.root}: the LAM reads camera(s) {missing}; the dataset has {dataset.cameras}")
     cache = feature_cache(dataset, module, progress=progress)
     windows = open_windows(dataset, cfg, split=None, cache=cache, successful_only=False)
-    tokens, _ = encode_tokens(module, _loader(windows, list(range(len(windows))), batch, 0))
+    tokens, _, _ = encode_tokens(module, _loader(windows, list(range(len(windows))), batch, 0))
     dtype = torch.uint8 if cfg.quantizer.codebook_size <= 256 else torch.int16
     per_episode: dict[int, list[int]] = {}
     for row, (episode, t) in enumerate(windows.index):

@@ -32,6 +32,7 @@ import torch
 import yaml
 from tqdm import tqdm
 
+from ssm_vla.action_space import get_action_space
 from ssm_vla.config import ConfigError, from_mapping, to_mapping
 from ssm_vla.lam.checkpoint import (
     CHECKPOINTS,
@@ -51,8 +52,8 @@ from ssm_vla.lam.config import (
     lam_preset,
 )
 from ssm_vla.lam.losses import LamLossError
-from ssm_vla.lam.metrics import linear_probe_r2, token_features
 from ssm_vla.lam.module import LamModule, _resize, frames_from_batch
+from ssm_vla.lam.probe import RIDGE_GRID, ProbeResult, action_probe_from_tokens
 from ssm_vla.lam.schedule import build_optimizer, build_scheduler
 
 
@@ -72,7 +73,8 @@ class TrainConfig:
     num_workers: int = 0  # DataLoader worker processes (0: load in the training process, best on 2 cores)
     threads: int = 0  # torch intra-op threads per process; 0 = torch's default
     probe_windows: int = 2000  # at most this many windows per split for the action probe (evenly spaced)
-    probe_ridge: float = 1e-3
+    # ridges the action probe chooses from by leave-episodes-out cross-validation on the training windows
+    probe_ridges: tuple[float, ...] = RIDGE_GRID
     feature_cache: bool = True  # encode every frame once with the frozen encoder (dataset/features/...)
 
     def __post_init__(self) -> None:
@@ -82,6 +84,8 @@ class TrainConfig:
         for name in ("val_batches", "keep_checkpoints", "num_workers", "threads", "probe_windows"):
             if getattr(self, name) < 0:
                 raise LamConfigError(f"train.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.probe_ridges or min(self.probe_ridges) <= 0:
+            raise LamConfigError(f"train.probe_ridges must be a non-empty list of ridges > 0, got {self.probe_ridges}")
 
 
 # ---------------------------------------------------------------------------------------------- configuration
@@ -303,11 +307,11 @@ def evaluate(module: LamModule, loader) -> dict[str, float]:
 
 
 @torch.no_grad()
-def encode_tokens(module: LamModule, loader) -> tuple[torch.Tensor, torch.Tensor]:
-    """(tokens (M, cams, N, T) int64, actions (M, A, D)) of every window of a loader, in order."""
+def encode_tokens(module: LamModule, loader) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(tokens (M, cams, N, T) int64, actions (M, A, D), episodes (M,)) of every window of a loader, in order."""
     was_training = module.training
     module.eval()
-    tokens, actions = [], []
+    tokens, actions, episodes = [], [], []
     device = next(module.model.parameters()).device
     cams = len(module.config.cameras)
     for batch in loader:
@@ -319,19 +323,45 @@ def encode_tokens(module: LamModule, loader) -> tuple[torch.Tensor, torch.Tensor
         b = indices.shape[0] // cams
         tokens.append(indices.reshape(cams, b, *indices.shape[1:]).transpose(0, 1))
         actions.append(batch["actions"])
+        episodes.append(torch.as_tensor(batch["episode"]))
     module.train(was_training)
-    return torch.cat(tokens), torch.cat(actions)
+    return torch.cat(tokens), torch.cat(actions), torch.cat(episodes)
 
 
-def action_probe(module: LamModule, train_windows, val_windows, config: TrainConfig, batch: int) -> float:
-    """R^2 on held-out (val) episodes of a ridge probe from one-hot latent tokens to the window's action chunk."""
-    k = module.config.quantizer.codebook_size
-    x_tr, y_tr = encode_tokens(module, _loader(train_windows, spread(len(train_windows), config.probe_windows),
-                                               batch, config.num_workers))
-    x_va, y_va = encode_tokens(module, _loader(val_windows, spread(len(val_windows), config.probe_windows),
-                                               batch, config.num_workers))
-    return linear_probe_r2(token_features(x_tr.flatten(1, 2), k), y_tr, token_features(x_va.flatten(1, 2), k), y_va,
-                           ridge=config.probe_ridge)
+def action_probe(module: LamModule, train_windows, val_windows, config: TrainConfig, batch: int) -> ProbeResult:
+    """How much the latent tokens say about the executed actions on held-out episodes (ssm_vla.lam.probe)."""
+    cfg = module.config
+    x_tr, y_tr, ep_tr = encode_tokens(module, _loader(train_windows, spread(len(train_windows), config.probe_windows),
+                                                      batch, config.num_workers))
+    x_va, y_va, _ = encode_tokens(module, _loader(val_windows, spread(len(val_windows), config.probe_windows),
+                                                  batch, config.num_workers))
+    space = get_action_space(train_windows.dataset.index["action_space"])
+    return action_probe_from_tokens(x_tr, y_tr, ep_tr, x_va, y_va, cfg.quantizer.codebook_size, space,
+                                    cfg.future, cfg.stride, config.probe_ridges)
+
+
+def probe_checkpoint(ckpt: str | Path, data: str | Path, probe_windows: int = 2000,
+                     ridges: Sequence[float] = RIDGE_GRID, batch: int = 64, progress: bool = True,
+                     frozen=None) -> ProbeResult:
+    """The action probe of a trained LAM on a dataset's train (fit) and val (score) episodes."""
+    from ssm_vla.data.dataset import Dataset, DatasetError
+
+    module, _ = load_lam(ckpt, frozen=frozen)
+    try:
+        dataset = Dataset(data)
+    except DatasetError as exc:
+        raise LamRunError(str(exc)) from None
+    missing = [c for c in module.config.cameras if c not in dataset.cameras]
+    if missing:
+        raise LamRunError(f"{dataset.root}: the LAM reads camera(s) {missing}; the dataset has {dataset.cameras}")
+    cache = feature_cache(dataset, module, progress=progress)
+    train_windows = open_windows(dataset, module.config, "train", cache)
+    val_windows = open_windows(dataset, module.config, "val", cache)
+    if len(train_windows) < 2 or len(val_windows) < 2:
+        raise LamRunError(f"{dataset.root}: the probe needs windows in both splits; it has {len(train_windows)} "
+                          f"training and {len(val_windows)} validation windows")
+    config = TrainConfig(probe_windows=probe_windows, probe_ridges=tuple(ridges))
+    return action_probe(module, train_windows, val_windows, config, batch)
 
 
 # ---------------------------------------------------------------------------------------------- curves
@@ -365,6 +395,8 @@ def plot_curves(records: list[dict[str, Any]], out: Path) -> Path:
     vsteps = [r["step"] for r in val]
     axes[1].plot(vsteps, [r["psnr_rgb"] for r in val], "o-", label="reconstruction from z")
     axes[1].plot(vsteps, [r["psnr_rgb_copy"] for r in val], "s--", label="copy current frame")
+    if any("psnr_rgb_other_z" in r for r in val):
+        axes[1].plot(vsteps, [r.get("psnr_rgb_other_z") for r in val], "x:", label="another window's z")
     axes[1].set_xlabel("step")
     axes[1].set_ylabel("dB")
     axes[1].set_title("validation PSNR (RGB)")
@@ -594,6 +626,9 @@ def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path
             "loss_last": float(np.mean(last_losses)) if last_losses else None,
             "val_psnr_rgb": val["psnr_rgb"],
             "val_psnr_rgb_copy_baseline": val["psnr_rgb_copy"],
+            "val_psnr_rgb_other_z": val.get("psnr_rgb_other_z"),
+            "val_lpips": val.get("loss_lpips"),
+            "val_lpips_copy_baseline": val.get("loss_lpips_copy"),
             "val_depth_absrel": val.get("depth_absrel"),
             "codebook_perplexity": val["codebook_perplexity"],
             "codes_used": val["codes_used"],
@@ -601,7 +636,7 @@ def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path
             "frames": lam.future,
             "stride": lam.stride,
             "codebook_size": lam.quantizer.codebook_size,
-            "action_probe_r2": probe,
+            **probe.figures(),
             "samples_per_s": samples / train_time if train_time > 0 else None,
             "steps": step,
             "total_steps": total,
@@ -651,6 +686,7 @@ __all__ = [
     "feature_cache",
     "load_lam",
     "open_windows",
+    "probe_checkpoint",
     "plot_curves",
     "resolve_run_config",
     "run_config_mapping",

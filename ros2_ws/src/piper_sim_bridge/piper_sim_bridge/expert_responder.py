@@ -13,29 +13,18 @@ import threading
 import time
 from collections.abc import Callable
 
-import numpy as np
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
 
 from piper_sim_bridge.episodes import EpisodeRun
 from piper_sim_bridge.expert_policy import FAILED, FINISHED, ExpertPolicy
 from ssm_vla.action_space import get_action_space
-from ssm_vla.interface import ARM_JOINT_NAMES, STACK
+from ssm_vla.interface import ARM_JOINT_NAMES, STACK, joint_positions
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import ActionChunk, Observation, StageTiming
 from ssm_vla_policy.chunk_messages import chunk_message
 from ssm_vla_policy.node_runtime import ERROR, OK, NodeConfigError, declare, diagnostic_status, to_seconds
 
 DIAGNOSTIC_NAME = "sim_bridge: expert"
-
-
-def arm_positions(state: JointState) -> np.ndarray:
-    """joint1..joint6 of a driver joint state, looked up by name."""
-    index = {name: i for i, name in enumerate(state.name)}
-    missing = [n for n in ARM_JOINT_NAMES if n not in index]
-    if missing:
-        raise ValueError(f"joint state has no {', '.join(missing)}")
-    return np.array([state.position[index[n]] for n in ARM_JOINT_NAMES])
 
 
 class ExpertResponder:
@@ -79,8 +68,8 @@ class ExpertResponder:
             if policy is None or tick < self._start_tick:  # from before the latest reset
                 return
             try:
-                chunk = policy.chunk(tick, arm_positions(msg.joint_state))
-            except ValueError as exc:
+                chunk = policy.chunk(tick, joint_positions(msg.joint_state, ARM_JOINT_NAMES))
+            except ValueError as exc:  # a JointStateError among them
                 self._node.get_logger().error(f"expert: bad observation at {tick / self._control_hz:.3f} s: {exc}")
                 return
             self._answered += 1

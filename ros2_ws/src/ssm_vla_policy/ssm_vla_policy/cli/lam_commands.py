@@ -1,4 +1,4 @@
-"""`ssm-vla train lam` and `ssm-vla lam visualize|tokens`: Farsighted-LAM training and its checks.
+"""`ssm-vla train lam` and `ssm-vla lam visualize|tokens|probe`: Farsighted-LAM training and its checks.
 
 Thin: the logic is in ssm_vla.lam.train / visualize / tokens (ROS-free). Under `torchrun --nproc_per_node=K`
 the same `train lam` command trains data parallel; only rank 0 prints (its --json object is the only one).
@@ -49,7 +49,8 @@ def _train(args: argparse.Namespace) -> CommandResult:
             f"  loss {f['loss_first']} -> {f['loss_last']}; val PSNR {f['val_psnr_rgb']} dB (copy baseline "
             f"{f['val_psnr_rgb_copy_baseline']} dB); depth AbsRel {f['val_depth_absrel']}; perplexity "
             f"{f['codebook_perplexity']}, codes used {f['codes_used']}/{f['codebook_size']}; action probe R^2 "
-            f"{f['action_probe_r2']}; {f['samples_per_s']} samples/s\n  curves: {result.run_dir / 'curves.png'}")
+            f"{f['action_probe_r2']} (translation {f.get('action_probe_r2_translation')}, gripper "
+            f"{f.get('action_probe_r2_gripper')}); {f['samples_per_s']} samples/s\n  curves: {result.run_dir / 'curves.png'}")
     return CommandResult(data, text)
 
 
@@ -74,6 +75,21 @@ def _tokens(args: argparse.Namespace) -> CommandResult:
         raise CliError(str(exc)) from None
     return CommandResult({"ok": True, **report}, f"wrote {report['tokens']} and {report['index']}: "
                                                  f"{report['windows']} windows of {report['episodes']} episodes")
+
+
+def _probe(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.lam.train import finite_figures, probe_checkpoint
+
+    try:
+        result = probe_checkpoint(args.ckpt, args.data, probe_windows=args.windows, progress=not args.json)
+    except _errors() as exc:
+        raise CliError(str(exc)) from None
+    figures = finite_figures(result.figures())
+    groups = ", ".join(f"{name} {value:.3f}" for name, value in result.r2_groups.items())
+    return CommandResult({"ok": True, "ckpt": args.ckpt, "data": args.data, **figures},
+                         f"action probe R^2 on held-out episodes {result.r2:.3f} ({groups}); in-sample "
+                         f"{result.r2_train:.3f}; ridge {result.ridge:g}; {result.train_windows} training / "
+                         f"{result.val_windows} held-out windows")
 
 
 def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
@@ -122,3 +138,12 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     tok.add_argument("--data", required=True, help="dataset directory")
     tok.add_argument("--out", required=True, help="FILE.safetensors (FILE.json is written beside it)")
     tok.set_defaults(handler=_tokens)
+    probe = commands.add_parser(
+        "probe", parents=[common], help="how much the latent tokens say about the recorded actions",
+        description="A ridge probe from the one-hot latent tokens to the executed actions per keyframe interval, "
+                    "fitted on the training episodes (ridge by leave-episodes-out cross-validation) and scored "
+                    "(R^2) on the validation episodes, overall and per translation / rotation / gripper.")
+    probe.add_argument("--ckpt", required=True, help="run directory or checkpoint directory")
+    probe.add_argument("--data", required=True, help="dataset directory")
+    probe.add_argument("--windows", type=int, default=2000, help="at most this many windows per split (0 = all)")
+    probe.set_defaults(handler=_probe)

@@ -22,7 +22,15 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header, String
 
 from ssm_vla.config import ConfigError, from_mapping
-from ssm_vla.interface import ARM_JOINT_NAMES, DRIVER, GRIPPER_JOINT_NAME, STACK, camera_topic, observation_topic
+from ssm_vla.interface import (
+    ARM_JOINT_NAMES,
+    DRIVER,
+    STACK,
+    JointStateError,
+    camera_topic,
+    joint_positions,
+    observation_topic,
+)
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import CameraFrame, Observation
 from ssm_vla_msgs.srv import SetInstruction
@@ -171,14 +179,11 @@ class CameraIngestNode(Node):
     def _on_state(self, msg: JointState) -> None:
         self._state_monitor.tick(time.monotonic())
         try:
-            index = {n: i for i, n in enumerate(msg.name)}
-            arm = np.array([msg.position[index[n]] for n in ARM_JOINT_NAMES])
-            opening = float(msg.position[index[GRIPPER_JOINT_NAME]])
-        except (KeyError, IndexError):
-            self.get_logger().error(f"{DRIVER.joint_states}: joint state without all of "
-                                    f"{list(ARM_JOINT_NAMES) + [GRIPPER_JOINT_NAME]}: ignored",
-                                    throttle_duration_sec=5.0)
+            positions = joint_positions(msg)  # joint1..joint6, gripper
+        except JointStateError as exc:
+            self.get_logger().error(f"{DRIVER.joint_states}: {exc}: ignored", throttle_duration_sec=5.0)
             return
+        arm, opening = positions[: len(ARM_JOINT_NAMES)], float(positions[-1])
         with self._lock:
             self._sync.add_state(to_seconds(msg.header.stamp), (msg, arm, opening))
             pending = self._sync.waiting_for_state

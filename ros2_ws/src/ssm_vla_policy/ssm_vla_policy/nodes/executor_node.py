@@ -20,7 +20,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ssm_vla.config import ConfigError, from_mapping
-from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK
+from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.execution.chunks import Chunk
 from ssm_vla_policy.execution.control_loop import ControlLoop
@@ -133,11 +133,9 @@ class ExecutorNode(Node):
 
     def _on_state(self, msg: JointState) -> None:
         try:
-            index = {n: i for i, n in enumerate(msg.name)}
-            positions = np.array([msg.position[index[n]] for n in DRIVER_JOINT_NAMES])
-        except (KeyError, IndexError):
-            self.get_logger().error(f"joint state without all of {list(DRIVER_JOINT_NAMES)}: ignored",
-                                    throttle_duration_sec=5.0)
+            positions = joint_positions(msg, DRIVER_JOINT_NAMES)
+        except JointStateError as exc:
+            self.get_logger().error(f"{exc}: ignored", throttle_duration_sec=5.0)
             return
         # Cycles triggered by states run on the driver's clock: its stamp is the time they describe.
         now = to_seconds(msg.header.stamp) if self._trigger == "joint_state" and msg.header.stamp.sec else self._now()
