@@ -28,6 +28,7 @@ from ssm_vla.data import (
     repair_episode,
 )
 from ssm_vla.data.episode_metadata import METADATA_KEY
+from ssm_vla.images import decode_color
 
 REPO = Path(__file__).resolve().parents[1]
 MSG_DIR = REPO / "ros2_ws" / "src" / "ssm_vla_msgs" / "msg"
@@ -370,6 +371,20 @@ def test_wrong_encoding_on_a_camera_topic_is_named(tmp_path):
     writer.close()
     [problem] = check_episode(open_episode(tmp_path / "ep"))
     assert problem.topic == RGB_TOPIC and "encoding 'bgr8', expected 'rgb8'" in problem.problem
+
+
+def test_an_image_whose_data_does_not_fit_its_size_is_named_as_the_decoder_refuses_it(tmp_path):
+    short = image(T0, 8, 6, "rgb8")
+    short.data = short.data[:-1]
+    writer = new_writer(tmp_path / "ep")
+    writer.add_topic(RGB_TOPIC, IMAGE)
+    writer.write(RGB_TOPIC, T0, cdr(short, IMAGE))
+    writer.close()
+    [problem] = check_episode(open_episode(tmp_path / "ep"))
+    with pytest.raises(ValueError) as refused:
+        decode_color(short, RGB_TOPIC)
+    assert problem.topic == RGB_TOPIC and "rgb8 6x8 with step 24 needs 144 bytes, data has 143" in problem.problem
+    assert str(refused.value).endswith("rgb8 6x8 with step 24 needs 144 bytes, data has 143")
 
 
 def test_depth_of_another_size_than_colour_is_named(tmp_path):

@@ -1,32 +1,23 @@
 """Decoding camera-driver images into RGB and metric depth, and encoding them for the Observation."""
 
-from dataclasses import dataclass
+from dataclasses import replace
 
 import numpy as np
 import pytest
-
+from ssm_vla.images import EncodedImage as Img  # the fields of a sensor_msgs/Image
 from ssm_vla.images import (
     decode_color,
     decode_depth,
     encode_32fc1,
     encode_rgb8,
+    image_problem,
     unchanged_depth,
     unchanged_rgb8,
 )
 
 
-@dataclass
-class Img:  # the sensor_msgs/Image fields the decoder reads
-    encoding: str
-    height: int
-    width: int
-    step: int
-    data: bytes
-    is_bigendian: int = 0
-
-
 def image_of(array: np.ndarray, encoding: str, pad: int = 0, bigendian: bool = False) -> Img:
-    """An Img holding `array` with `pad` bytes at the end of every row."""
+    """An image holding `array` with `pad` bytes at the end of every row."""
     h, w = array.shape[:2]
     row_bytes = array[0].nbytes
     raw = np.ascontiguousarray(array, dtype=array.dtype.newbyteorder(">" if bigendian else "<"))
@@ -92,9 +83,8 @@ def test_depth_given_as_colour_is_refused():
 
 def test_data_shorter_than_step_times_height_is_refused():
     img = image_of(RGB, "rgb8")
-    img.data = img.data[:-1]
     with pytest.raises(ValueError, match="needs 60 bytes, data has 59"):
-        decode_color(img)
+        decode_color(replace(img, data=img.data[:-1]))
 
 
 def test_step_shorter_than_a_row_is_refused():
@@ -105,6 +95,22 @@ def test_step_shorter_than_a_row_is_refused():
 def test_an_empty_image_is_refused():
     with pytest.raises(ValueError, match="0x5 pixels"):
         decode_color(Img("rgb8", 0, 5, 15, b""))
+
+
+def test_a_decodable_image_has_no_problem():
+    assert image_problem(image_of(RGB, "rgb8", pad=7)) is None
+
+
+def test_the_problem_is_what_the_decoder_refuses_with_after_the_topic():
+    img = Img("rgb8", 2, 5, 10, bytes(20))
+    with pytest.raises(ValueError) as refused:
+        decode_color(img, "cameras/scene/color/image_raw")
+    assert str(refused.value) == f"cameras/scene/color/image_raw: {image_problem(img)}"
+
+
+def test_an_encoding_outside_the_accepted_ones_names_what_was_expected():
+    assert image_problem(image_of(RGB, "bgr8"), ("rgb8",)) == "colour encoding 'bgr8', expected 'rgb8'"
+    assert image_problem(image_of(RGB, "rgb8"), ("32FC1",)) == "depth encoding 'rgb8', expected '32FC1' (metres)"
 
 
 def test_encodings_round_trip_through_the_decoder():

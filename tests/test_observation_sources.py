@@ -1,26 +1,15 @@
 """camera_ingest's configuration, OpenCV capture, and one camera's frames turned into Observation parts."""
 
 import threading
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 import pytest
-
 from ssm_vla.config import ConfigError, from_mapping
+from ssm_vla.images import EncodedImage as Img  # the fields of a sensor_msgs/Image
 from ssm_vla_policy.observation.assemble import CameraProcessor, pose_of
 from ssm_vla_policy.observation.capture import CaptureThread, bgr_to_rgb, open_capture
 from ssm_vla_policy.observation.config import IngestConfig
-
-
-@dataclass
-class Img:
-    encoding: str
-    height: int
-    width: int
-    step: int
-    data: bytes
-    is_bigendian: int = 0
 
 
 def test_defaults_are_topics_with_depth_at_224():

@@ -7,10 +7,13 @@ so consumers have one invalid marker. Row padding (`step` larger than width x pi
 big-endian data are honoured. The arrays are views of the message buffer where no conversion is
 needed: decoding costs no copy for rgb8. unchanged_rgb8 and unchanged_depth tell when a message
 already holds exactly what the Observation carries, so it can be passed on without a copy.
+image_problem is the one test of whether a message's encoding, size, step and data length fit
+together; the decoders and the bag check (ssm_vla.data.bags.check_episode) both use it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -21,8 +24,14 @@ _COLOR = {"rgb8": (3, (0, 1, 2)), "bgr8": (3, (2, 1, 0)), "rgba8": (4, (0, 1, 2)
           "mono8": (1, (0, 0, 0))}
 # encoding -> (numpy scalar type without byte order, metres per unit)
 _DEPTH = {"16UC1": ("u2", 0.001), "32FC1": ("f4", 1.0)}
+_UNITS = {"16UC1": "millimetres", "32FC1": "metres"}
+# encoding -> bytes per pixel. mono16 is sized but decoded by neither decoder (it is neither colour
+# nor metric depth): a recording that holds it on a topic the stack does not read still checks as good.
+_PIXEL_BYTES = {**{e: channels for e, (channels, _) in _COLOR.items()},
+                **{e: np.dtype(kind).itemsize for e, (kind, _) in _DEPTH.items()}, "mono16": 2}
 COLOR_ENCODINGS: tuple[str, ...] = tuple(_COLOR)
 DEPTH_ENCODINGS: tuple[str, ...] = tuple(_DEPTH)
+IMAGE_ENCODINGS: tuple[str, ...] = tuple(_PIXEL_BYTES)  # every encoding image_problem can size
 
 
 class ImageLike(Protocol):
@@ -36,34 +45,58 @@ class ImageLike(Protocol):
     data: Any  # bytes-like: bytes, array.array('B'), memoryview
 
 
-def _strided(msg: ImageLike, dtype: np.dtype, channels: int, source: str) -> np.ndarray:
-    """A zero-copy (H, W, channels) view of msg.data that skips the row padding."""
-    h, w = int(msg.height), int(msg.width)
+def _named(encoding: str) -> str:
+    return f"{encoding!r}" + (f" ({_UNITS[encoding]})" if encoding in _UNITS else "")
+
+
+def image_problem(msg: ImageLike, encodings: Collection[str] = IMAGE_ENCODINGS) -> str | None:
+    """Why msg is not a readable image in one of `encodings`, or None when it is.
+
+    The one test of a sensor_msgs/Image's layout: an accepted encoding, at least one pixel, a step
+    that holds a row, and exactly step x height data bytes. It reads only those fields and the
+    data's length, never the pixels, so checking a whole recording costs no decoding. The message
+    carries no topic: callers prefix it with theirs. `encodings` must be among IMAGE_ENCODINGS.
+    """
+    encoding = msg.encoding
+    if encoding not in encodings:
+        kind = ("colour " if set(encodings) <= set(_COLOR) else "depth " if set(encodings) <= set(_DEPTH) else "")
+        expected = _named(next(iter(encodings))) if len(encodings) == 1 else \
+            "one of " + ", ".join(map(_named, encodings))
+        return f"{kind}encoding {encoding!r}, expected {expected}"
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
     if h <= 0 or w <= 0:
-        raise ValueError(f"{source}: {msg.encoding} image of {h}x{w} pixels: nothing to decode")
-    row = w * channels * dtype.itemsize
-    step = int(msg.step)
+        return f"{encoding} image of {h}x{w} pixels: nothing to decode"
+    row = w * _PIXEL_BYTES[encoding]
     if step < row:
-        raise ValueError(f"{source}: step {step} is shorter than one {msg.encoding} row of {w} pixels ({row} bytes)")
-    buffer = memoryview(msg.data).cast("B")
-    if buffer.nbytes != step * h:
-        raise ValueError(f"{source}: {msg.encoding} {h}x{w} with step {step} needs {step * h} bytes, "
-                         f"data has {buffer.nbytes}")
-    return np.ndarray((h, w, channels), dtype=dtype, buffer=buffer,
+        return f"step {step} is shorter than one {encoding} row of {w} pixels ({row} bytes)"
+    nbytes = memoryview(msg.data).nbytes
+    if nbytes != step * h:
+        return f"{encoding} {h}x{w} with step {step} needs {step * h} bytes, data has {nbytes}"
+    return None
+
+
+def _check(msg: ImageLike, encodings: Collection[str], source: str) -> None:
+    problem = image_problem(msg, encodings)
+    if problem:
+        raise ValueError(f"{source}: {problem}")
+
+
+def _strided(msg: ImageLike, dtype: np.dtype, channels: int) -> np.ndarray:
+    """A zero-copy (H, W, channels) view of msg.data that skips the row padding (msg passed _check)."""
+    step = int(msg.step)
+    return np.ndarray((int(msg.height), int(msg.width), channels), dtype=dtype, buffer=memoryview(msg.data).cast("B"),
                       strides=(step, channels * dtype.itemsize, dtype.itemsize))
 
 
 def decode_color(msg: ImageLike, source: str = "image") -> np.ndarray:
     """H x W x 3 uint8 RGB. A view of msg.data for rgb8 (read-only); a copy for the other encodings.
 
-    `source` names the topic in errors. Raises ValueError for an encoding that is not a colour one
-    or for data that does not match height, width and step.
+    `source` names the topic in errors. Raises ValueError (`source`: image_problem's message) for an
+    encoding that is not a colour one or for data that does not match height, width and step.
     """
-    if msg.encoding not in _COLOR:
-        raise ValueError(f"{source}: colour encoding {msg.encoding!r} is not supported; expected one of "
-                         f"{', '.join(COLOR_ENCODINGS)}")
+    _check(msg, COLOR_ENCODINGS, source)
     channels, order = _COLOR[msg.encoding]
-    pixels = _strided(msg, np.dtype(np.uint8), channels, source)
+    pixels = _strided(msg, np.dtype(np.uint8), channels)
     if msg.encoding == "rgb8":
         return pixels
     return np.ascontiguousarray(pixels[..., list(order)])
@@ -73,13 +106,12 @@ def decode_depth(msg: ImageLike, source: str = "depth") -> np.ndarray:
     """H x W float32 metres, a new array; pixels without a valid return are 0.
 
     16UC1 is read as millimetres, 32FC1 as metres (NaN, +-inf and negative values become 0).
+    Raises ValueError as decode_color does, for an encoding that is not a depth one.
     """
-    if msg.encoding not in _DEPTH:
-        raise ValueError(f"{source}: depth encoding {msg.encoding!r} is not supported; expected one of "
-                         f"{', '.join(DEPTH_ENCODINGS)} (16UC1 in millimetres, 32FC1 in metres)")
+    _check(msg, DEPTH_ENCODINGS, source)
     kind, metres_per_unit = _DEPTH[msg.encoding]
     dtype = np.dtype((">" if msg.is_bigendian else "<") + kind)
-    raw = _strided(msg, dtype, 1, source)[..., 0]
+    raw = _strided(msg, dtype, 1)[..., 0]
     if kind == "u2":  # integers: 0 is the only invalid value, and it stays 0 when scaled
         return raw.astype(np.float32) * np.float32(metres_per_unit)
     depth = raw.astype(np.float32)  # a native-endian copy
@@ -108,7 +140,8 @@ def unchanged_depth(msg: ImageLike, source: str = "depth") -> np.ndarray | None:
     """
     if msg.encoding != "32FC1" or msg.is_bigendian or int(msg.step) != 4 * int(msg.width):
         return None
-    depth = _strided(msg, np.dtype("<f4"), 1, source)[..., 0]
+    _check(msg, DEPTH_ENCODINGS, source)
+    depth = _strided(msg, np.dtype("<f4"), 1)[..., 0]
     # One pass over the bits: finite values >= +0.0 are exactly the bit patterns below +inf's.
     if depth.size and int(depth.view("<u4").max()) >= _FIRST_NON_FINITE_F4:
         return None

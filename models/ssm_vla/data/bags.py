@@ -68,6 +68,7 @@ from rosbags.typesys import (
 from rosbags.typesys.store import Typestore
 
 from ssm_vla.data.episode_metadata import METADATA_KEY, EpisodeMetadata, MetadataError
+from ssm_vla.images import IMAGE_ENCODINGS, image_problem
 from ssm_vla.interface import CAMERA_ENCODINGS, CAMERA_NAMES, camera_topic
 
 SIDECAR = "episode.json"
@@ -565,30 +566,13 @@ def repair_episode(path: str | Path, destination: str | Path | None = None) -> P
 
 # --------------------------------------------------------------------------------------------- checking
 
-_BYTES_PER_PIXEL = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "mono16": 2, "16UC1": 2,
-                    "32FC1": 4}
-
-
-def _expected_encoding(topic: str) -> str | None:
+def _accepted_encodings(topic: str) -> tuple[str, ...]:
+    """The stack's encoding on its camera topics; on any other image topic, any that ssm_vla.images can size."""
     for camera in CAMERA_NAMES:
         for stream in ("rgb", "depth"):
             if topic.lstrip("/") == camera_topic(camera, stream):
-                return CAMERA_ENCODINGS[stream]
-    return None
-
-
-def _image_problem(image: Any, expected_encoding: str | None) -> str | None:
-    if expected_encoding and image.encoding != expected_encoding:
-        return f"encoding {image.encoding!r}, expected {expected_encoding!r}"
-    bpp = _BYTES_PER_PIXEL.get(image.encoding)
-    if bpp is None:
-        return f"unknown encoding {image.encoding!r}"
-    if image.width == 0 or image.height == 0:
-        return f"empty image {image.width}x{image.height}"
-    if image.step < image.width * bpp or len(image.data) != image.step * image.height:
-        return (f"{len(image.data)} data bytes do not fit {image.width}x{image.height} {image.encoding} "
-                f"with step {image.step}")
-    return None
+                return (CAMERA_ENCODINGS[stream],)
+    return IMAGE_ENCODINGS
 
 
 class _Findings:
@@ -659,7 +643,7 @@ def check_episode(episode: Episode, required_topics: Iterable[str] = (),
                 last_header[topic] = value
             kind = type(msg).__name__
             if kind == "sensor_msgs__msg__Image":
-                problem = _image_problem(msg, _expected_encoding(topic))
+                problem = image_problem(msg, _accepted_encodings(topic))
                 if problem:
                     findings.add(topic, "bad image", f"{problem} {at}")
                 else:
@@ -667,7 +651,7 @@ def check_episode(episode: Episode, required_topics: Iterable[str] = (),
             elif hasattr(msg, "cameras") and kind.endswith("__Observation"):
                 for frame in msg.cameras:
                     for stream in ("rgb", "depth"):
-                        problem = _image_problem(getattr(frame, stream), CAMERA_ENCODINGS[stream])
+                        problem = image_problem(getattr(frame, stream), (CAMERA_ENCODINGS[stream],))
                         if problem:
                             findings.add(topic, f"bad {stream} image ({frame.name})", f"{problem} {at}")
                     rgb, depth, info = frame.rgb, frame.depth, frame.info

@@ -26,9 +26,10 @@ import numpy as np
 from ssm_vla.action_space import actions_from_poses, get_action_space
 from ssm_vla.data.bags import BagError
 from ssm_vla.data.episode_metadata import EpisodeMetadata
-from ssm_vla.images import decode_color, decode_depth
+from ssm_vla.images import decode_color, decode_depth, image_problem
 from ssm_vla.interface import (
     ARM_JOINT_NAMES,
+    CAMERA_ENCODINGS,
     DRIVER,
     GRIPPER_JOINT_NAME,
     STACK,
@@ -85,24 +86,24 @@ def _problem(source: str, topic: str, message: str) -> BagError:
     return BagError(source, message, topic)
 
 
+def _check_image(image, stream: str, source: str, topic: str) -> None:
+    """BagError unless the image is in the Observation's encoding for `stream` (CameraFrame.msg) and
+    its data fits its size; the decoders then accept it."""
+    problem = image_problem(image, (CAMERA_ENCODINGS[stream],))
+    if problem:
+        raise _problem(source, topic, problem)
+
+
 def decode_rgb(image, source: str, topic: str) -> np.ndarray:
-    """An Observation's colour image as (H, W, 3) uint8; Observations carry rgb8 only (CameraFrame.msg)."""
-    if image.encoding != "rgb8":
-        raise _problem(source, topic, f"colour image encoding {image.encoding!r}, expected 'rgb8'")
-    try:
-        return decode_color(image, topic)
-    except ValueError as exc:
-        raise _problem(source, topic, str(exc)) from None
+    """An Observation's colour image (rgb8) as (H, W, 3) uint8."""
+    _check_image(image, "rgb", source, topic)
+    return decode_color(image, topic)
 
 
 def decode_depth_mm(image, source: str, topic: str) -> np.ndarray:
     """An Observation's depth image (32FC1 metres) as (H, W) uint16 millimetres, 0 = no return."""
-    if image.encoding != "32FC1":
-        raise _problem(source, topic, f"depth image encoding {image.encoding!r}, expected '32FC1' (metres)")
-    try:
-        metres = decode_depth(image, topic)  # invalid pixels (NaN, inf, <= 0) are already 0
-    except ValueError as exc:
-        raise _problem(source, topic, str(exc)) from None
+    _check_image(image, "depth", source, topic)
+    metres = decode_depth(image, topic)  # invalid pixels (NaN, inf, <= 0) are already 0
     return np.clip(np.rint(metres * DEPTH_SCALE_MM), 0, np.iinfo(np.uint16).max).astype(np.uint16)
 
 

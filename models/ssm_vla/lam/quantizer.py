@@ -6,6 +6,8 @@ restarted from random encoder outputs of the current batch. A 32-entry codebook 
 batch collapses easily onto a handful of codes; EMA updates alone do not bring an unused code back (it never
 receives an assignment, so its average never moves), the restart does. The encoder is pulled towards its codes
 by the commitment loss beta * ||z_e - sg(z_q)||^2. The codebook is initialised from the first training batch.
+With `normalize`, encoder outputs and codes are L2-normalised (a cosine-similarity lookup, as in ViT-VQGAN), so
+codes cannot huddle in a tight cluster away from the origin where every z looks alike to the decoder.
 
 Data parallel (torch.distributed initialised, world size > 1): each step's per-code counts and sums are
 all-reduced (summed) before the EMA update, so every rank applies the update of the global batch, and the
