@@ -199,7 +199,8 @@ def test_with_frame_differences_keyframe_m_still_reaches_only_latents_m_and_late
 
 
 def test_frame_differences_are_an_input_the_plain_encoder_does_not_have():
-    plain, with_diff = _model(), _model({"transformer": {"encoder_frame_difference": True}})
+    plain = _model({"transformer": {"encoder_frame_difference": False}})
+    with_diff = _model({"transformer": {"encoder_frame_difference": True}})
     extra = set(with_diff.state_dict()) - set(plain.state_dict())
     assert extra == {"encoder.difference_norm.weight", "encoder.difference_norm.bias",
                      "encoder.difference_proj.weight", "encoder.difference_proj.bias"}

@@ -213,16 +213,21 @@ ARCHITECTURE_FIELDS: tuple[str, ...] = (
 )
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # Trains on 2 CPU cores in seconds per hundred steps: 64 px frames, EfficientNet-Lite0 stride-16 features
-    # (4x4 cells), an 8x8 decoder grid so the reconstruction is not limited to 16 px blocks.
+    # Trains on one CPU core in about 20 minutes (2400 steps): 64 px frames, EfficientNet-Lite0 stride-16
+    # features (4x4 cells), an 8x8 decoder grid so the reconstruction is not limited to 16 px blocks. In runs
+    # that short, a plain LAM learns a decoder that ignores z (docs/LAM.md "The tiny preset"): the encoder gets
+    # frame differences, the decoder predicts a change of s_t and gets z at every token, codes are normalised,
+    # and the commitment weight is small next to our mean-reduced reconstruction loss.
     "tiny": {
         "image_size": 64,
         "image_encoder": {"name": "efficientnet_lite0", "options": {"feature_level": "stride16"},
                           "feature_dim": 112, "feature_stride": 16},
         "transformer": {"d_model": 96, "heads": 4, "encoder_layers": 2, "decoder_layers": 2, "ff_dim": 192,
-                        "decoder_patch": 8},
-        "quantizer": {"code_dim": 16, "ema_decay": 0.9},  # short runs: dead codes restart within ~35 steps
-        "optim": {"lr": 1e-3, "total_steps": 2000, "batch_size": 16},
+                        "decoder_patch": 8, "decoder_residual": True, "decoder_latent_add": True,
+                        "encoder_frame_difference": True},
+        # ema_decay 0.9: short runs, dead codes restart within ~35 steps
+        "quantizer": {"code_dim": 16, "ema_decay": 0.9, "normalize": True, "commitment_weight": 0.01},
+        "optim": {"lr": 1e-3, "total_steps": 2400, "batch_size": 16},
     },
     # DINOv2 ViT-B/14-reg features at 196 px (14x14 patches), N = 3, 4 tokens per frame, 32 codes.
     "paper": {},
