@@ -39,11 +39,11 @@ def test_in_eval_mode_the_decoder_is_also_scored_with_another_windows_latents():
     assert "psnr_rgb_other_z" not in forward_batch(module, shifted_windows()).metrics  # no cost in training
     module.eval()
     step = forward_batch(module, shifted_windows())
-    other = module.model.decode(step.frames.features if step.frames.features is not None else
-                                module.encode_frames(torch.cat([step.frames.current_rgb[:, None],
-                                                                step.frames.future_rgb], 1))[:, 0],
-                                step.frames.current_rgb, step.output.quantized.roll(2, 0))
-    expected = float(psnr(other.rgb, step.frames.future_rgb))
+    frames = step.frames
+    with torch.no_grad():
+        current = module.encode_frames(frames.current_rgb[:, None])[:, 0]
+        other = module.model.decode(current, frames.current_rgb, step.output.quantized.roll(2, 0))  # batch of 4
+    expected = float(psnr(other.rgb, frames.future_rgb))
     assert step.metrics["psnr_rgb_other_z"] == pytest.approx(expected, rel=1e-5)
 
 
