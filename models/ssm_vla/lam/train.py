@@ -619,7 +619,11 @@ def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path
         records = read_metrics(metrics_path)
         train_records = [r for r in records if r["split"] == "train"]
         val = val or evaluate(module, val_loader)
-        probe = action_probe(module, train_windows, val_windows, train, batch)
+        try:
+            probe = action_probe(module, train_windows, val_windows, train, batch).figures()
+        except ValueError as exc:  # a split with fewer than 2 windows: nothing to fit or to score
+            tqdm.write(f"action probe skipped: {exc}")
+            probe = {"action_probe_r2": math.nan}
         last_losses = [r["loss"] for r in train_records[-10:]]
         figures = {
             "loss_first": train_records[0]["loss"] if train_records else None,
@@ -636,7 +640,7 @@ def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path
             "frames": lam.future,
             "stride": lam.stride,
             "codebook_size": lam.quantizer.codebook_size,
-            **probe.figures(),
+            **probe,
             "samples_per_s": samples / train_time if train_time > 0 else None,
             "steps": step,
             "total_steps": total,
