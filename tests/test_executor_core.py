@@ -103,6 +103,19 @@ def test_stale_joint_states_stop_all_commands_and_recovery_starts_from_the_measu
     assert np.allclose(loop.commands[-1], loop.arm)
 
 
+def test_joint_states_with_nan_count_as_no_state_and_stop_all_commands():
+    loop = Loop()
+    loop.run(0.1)
+    count = len(loop.commands)
+    for _ in range(round(0.3 / DT)):
+        loop.core.on_joint_state(loop.now, np.where(np.arange(7) == 2, np.nan, loop.arm))
+        result = loop.core.cycle(loop.now)
+        loop.commands += [] if result.command is None else [result.command]
+        loop.now += DT
+    assert len(loop.commands) <= count + 10  # as with no states at all: then nothing
+    assert result.state == State.NO_STATE and result.command is None
+
+
 def test_the_estop_latches_until_released():
     loop = Loop()
     loop.run(0.05)
