@@ -6,9 +6,8 @@ import math
 
 import pytest
 import torch
-from ssm_vla.action_space import get_action_space
+from ssm_vla.action_space import column_groups, get_action_space
 from ssm_vla.lam.probe import (
-    action_groups,
     action_probe_from_tokens,
     choose_ridge,
     keyframe_targets,
@@ -43,9 +42,9 @@ def test_keyframe_targets_refuse_a_chunk_shorter_than_the_keyframes():
         keyframe_targets(torch.zeros(4, 8, 7), future=3, stride=3, deltas=[])
 
 
-def test_action_groups_split_pose_spaces_and_joint_spaces():
-    assert action_groups(EE_DELTA) == {"translation": [0, 1, 2], "rotation": [3, 4, 5], "gripper": [6]}
-    assert action_groups(get_action_space("joint_absolute@1")) == {"arm": [0, 1, 2, 3, 4, 5], "gripper": [6]}
+def test_action_columns_split_pose_spaces_and_joint_spaces():
+    assert column_groups(EE_DELTA) == {"translation": [0, 1, 2], "rotation": [3, 4, 5], "gripper": [6]}
+    assert column_groups(get_action_space("joint_absolute@1")) == {"arm": [0, 1, 2, 3, 4, 5], "gripper": [6]}
 
 
 def test_cross_validated_ridge_is_large_for_noise_and_small_for_a_clean_relation():

@@ -56,6 +56,19 @@ def get_action_space(name: str) -> ActionSpace:
     return ACTION_SPACES[name]
 
 
+def column_groups(space: ActionSpace) -> dict[str, list[int]]:
+    """Columns by what they move: translation / rotation / gripper for pose spaces, arm / gripper for joints."""
+    gripper = [space.dim - 1]
+    if space.kind == "joint_absolute":
+        return {"arm": list(range(space.dim - 1)), "gripper": gripper}
+    return {"translation": [0, 1, 2], "rotation": [3, 4, 5], "gripper": gripper}
+
+
+def delta_columns(space: ActionSpace) -> list[int]:
+    """Columns that are per-step changes (ee_delta's pose); the others, the gripper included, are absolute."""
+    return [0, 1, 2, 3, 4, 5] if space.kind == "ee_delta" else []
+
+
 def validate_actions(space: ActionSpace, actions: np.ndarray) -> np.ndarray:
     """actions as an (H, dim) float array, or ValueError saying what is wrong with it."""
     actions = np.asarray(actions, dtype=float)

@@ -198,13 +198,14 @@ class LamModule(nn.Module):
                 "codes_restarted": out.vq.restarted,
                 "tokens_per_frame": cfg.tokens_per_frame,
             })
-            if not self.training and out.quantized.shape[0] > 1:
-                # Another window's latents (half a batch away, so rarely a neighbouring step of the same episode)
-                # against this window's current frame: as good as psnr_rgb means the decoder ignores z.
-                other = self.model.decode(features[:, 0], rgb_in, out.quantized.roll(out.quantized.shape[0] // 2, 0))
-                metrics["psnr_rgb_other_z"] = float(psnr(other.rgb, frames.future_rgb))
-            if not self.training:  # the perceptual term of the copy baseline, comparable with loss_lpips
+            if not self.training:
                 b, n = copy.shape[:2]
+                if b > 1:
+                    # Another window's latents (half a batch away, so rarely a neighbouring step of the same
+                    # episode) against this window's current frame: as good as psnr_rgb means z is ignored.
+                    other = self.model.decode(features[:, 0], rgb_in, out.quantized.roll(b // 2, 0))
+                    metrics["psnr_rgb_other_z"] = float(psnr(other.rgb, frames.future_rgb))
+                # The perceptual term of the copy baseline, comparable with loss_lpips.
                 metrics["loss_lpips_copy"] = float(self.lpips(copy.flatten(0, 1), frames.future_rgb.flatten(0, 1))
                                                    .view(b, n).mean(0).sum())
             for k in range(cfg.future):

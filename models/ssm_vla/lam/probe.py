@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from ssm_vla.action_space import ActionSpace
+from ssm_vla.action_space import ActionSpace, column_groups, delta_columns
 
 RIDGE_GRID: tuple[float, ...] = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
 
@@ -32,19 +32,6 @@ RIDGE_GRID: tuple[float, ...] = (1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0)
 def token_features(indices: torch.Tensor, codebook_size: int) -> torch.Tensor:
     """One-hot latent tokens (B, ...) -> (B, prod(...) * codebook_size) float, the probe's input."""
     return F.one_hot(indices.long(), codebook_size).flatten(1).float()
-
-
-def action_groups(space: ActionSpace) -> dict[str, list[int]]:
-    """Columns of an action space by what they move: translation / rotation / gripper, or arm / gripper."""
-    gripper = [space.dim - 1]
-    if space.kind == "joint_absolute":
-        return {"arm": list(range(space.dim - 1)), "gripper": gripper}
-    return {"translation": [0, 1, 2], "rotation": [3, 4, 5], "gripper": gripper}
-
-
-def delta_columns(space: ActionSpace) -> list[int]:
-    """Columns that are per-step changes (summed over a keyframe interval); the others are absolute."""
-    return [0, 1, 2, 3, 4, 5] if space.kind == "ee_delta" else []
 
 
 def keyframe_targets(actions: torch.Tensor, future: int, stride: int, deltas: Sequence[int]) -> torch.Tensor:
@@ -60,13 +47,24 @@ def keyframe_targets(actions: torch.Tensor, future: int, stride: int, deltas: Se
     return out
 
 
-def ridge_fit(x: torch.Tensor, y: torch.Tensor, ridge: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(weights, x_mean, y_mean) of y ~ (x - x_mean) W + y_mean; the bias is not regularised."""
+@dataclass(frozen=True)
+class RidgeFit:
+    """y ~ (x - x_mean) weights + y_mean; the bias is not regularised."""
+
+    weights: torch.Tensor
+    x_mean: torch.Tensor
+    y_mean: torch.Tensor
+
+    def predict(self, x: torch.Tensor) -> torch.Tensor:
+        return (x.double() - self.x_mean) @ self.weights + self.y_mean
+
+
+def ridge_fit(x: torch.Tensor, y: torch.Tensor, ridge: float) -> RidgeFit:
     x, y = x.double(), y.double().flatten(1)
     x_mean, y_mean = x.mean(0), y.mean(0)
     xc, yc = x - x_mean, y - y_mean
     gram = xc.t() @ xc + ridge * x.shape[0] * torch.eye(xc.shape[1], dtype=xc.dtype)
-    return torch.linalg.solve(gram, xc.t() @ yc), x_mean, y_mean
+    return RidgeFit(torch.linalg.solve(gram, xc.t() @ yc), x_mean, y_mean)
 
 
 def r2_per_output(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -90,8 +88,7 @@ def linear_probe_r2(x_train: torch.Tensor, y_train: torch.Tensor, x_val: torch.T
     (sklearn's "uniform_average"); outputs constant on the validation set are skipped."""
     if x_train.shape[0] != y_train.shape[0] or x_val.shape[0] != y_val.shape[0]:
         raise ValueError("linear_probe_r2: features and targets must have the same number of rows")
-    weights, x_mean, y_mean = ridge_fit(x_train, y_train, ridge)
-    return _nanmean(r2_per_output((x_val.double() - x_mean) @ weights + y_mean, y_val))
+    return _nanmean(r2_per_output(ridge_fit(x_train, y_train, ridge).predict(x_val), y_val))
 
 
 def choose_ridge(x: torch.Tensor, y: torch.Tensor, groups: torch.Tensor, grid: Sequence[float] = RIDGE_GRID,
@@ -114,9 +111,8 @@ def choose_ridge(x: torch.Tensor, y: torch.Tensor, groups: torch.Tensor, grid: S
             held = fold == f
             if bool(held.all()) or not bool(held.any()):
                 continue
-            weights, x_mean, y_mean = ridge_fit(x[~held], y[~held], ridge)
-            scores.append(_nanmean(r2_per_output((x[held].double() - x_mean) @ weights + y_mean, y[held])))
-        score = sum(s for s in scores if not math.isnan(s)) / max(1, sum(not math.isnan(s) for s in scores))
+            scores.append(_nanmean(r2_per_output(ridge_fit(x[~held], y[~held], ridge).predict(x[held]), y[held])))
+        score = _nanmean(torch.tensor(scores, dtype=torch.float64))
         if score > best_score:
             best, best_score = float(ridge), score
     return best
@@ -152,9 +148,9 @@ def action_probe_from_tokens(train_tokens: torch.Tensor, train_actions: torch.Te
     y_va = keyframe_targets(val_actions, future, stride, deltas)
     x_tr, x_va = token_features(train_tokens, codebook_size), token_features(val_tokens, codebook_size)
     ridge = choose_ridge(x_tr, y_tr.flatten(1), train_episodes, grid)
-    weights, x_mean, y_mean = ridge_fit(x_tr, y_tr.flatten(1), ridge)
-    per_val = r2_per_output((x_va.double() - x_mean) @ weights + y_mean, y_va.flatten(1)).reshape(future, -1)
-    per_train = r2_per_output((x_tr.double() - x_mean) @ weights + y_mean, y_tr.flatten(1))
-    groups = {name: _nanmean(per_val[:, cols].flatten()) for name, cols in action_groups(space).items()}
+    fit = ridge_fit(x_tr, y_tr.flatten(1), ridge)
+    per_val = r2_per_output(fit.predict(x_va), y_va.flatten(1)).reshape(future, -1)
+    per_train = r2_per_output(fit.predict(x_tr), y_tr.flatten(1))
+    groups = {name: _nanmean(per_val[:, cols].flatten()) for name, cols in column_groups(space).items()}
     return ProbeResult(r2=_nanmean(per_val.flatten()), r2_groups=groups, r2_train=_nanmean(per_train), ridge=ridge,
                        train_windows=int(train_tokens.shape[0]), val_windows=int(val_tokens.shape[0]))

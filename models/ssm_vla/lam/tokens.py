@@ -23,8 +23,8 @@ from safetensors.torch import save_file
 from ssm_vla.lam.checkpoint import LamRunError
 from ssm_vla.lam.train import (
     _loader,
+    dataset_with_features,
     encode_tokens,
-    feature_cache,
     load_lam,
     open_windows,
 )
@@ -35,18 +35,12 @@ FORMAT_VERSION = 1
 
 def export_tokens(ckpt: str | Path, data: str | Path, out: str | Path, progress: bool = True, batch: int = 64,
                   frozen=None) -> dict[str, Any]:
-    from ssm_vla.data.dataset import Dataset
-
     out = Path(out)
     if out.suffix != ".safetensors":
         raise LamRunError(f"{out}: tokens are written as safetensors; name it FILE.safetensors")
     module, checkpoint = load_lam(ckpt, frozen=frozen)
     cfg = module.config
-    dataset = Dataset(data)
-    missing = [c for c in cfg.cameras if c not in dataset.cameras]
-    if missing:
-        raise LamRunError(f"{dataset.root}: the LAM reads camera(s) {missing}; the dataset has {dataset.cameras}")
-    cache = feature_cache(dataset, module, progress=progress)
+    dataset, cache = dataset_with_features(module, data, progress)
     windows = open_windows(dataset, cfg, split=None, cache=cache, successful_only=False)
     tokens, _, _ = encode_tokens(module, _loader(windows, list(range(len(windows))), batch, 0))
     dtype = torch.uint8 if cfg.quantizer.codebook_size <= 256 else torch.int16

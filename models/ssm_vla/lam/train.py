@@ -181,6 +181,21 @@ def feature_cache(dataset, module: LamModule, progress: bool = True, build: bool
     return cache
 
 
+def dataset_with_features(module: LamModule, data: str | Path, progress: bool = True):
+    """(Dataset at `data`, this LAM's FeatureCache on it, built if missing) for a trained LAM's checks; LamRunError
+    if the dataset cannot be read or lacks a camera the LAM reads."""
+    from ssm_vla.data.dataset import Dataset, DatasetError
+
+    try:
+        dataset = Dataset(data)
+    except DatasetError as exc:
+        raise LamRunError(str(exc)) from None
+    missing = [c for c in module.config.cameras if c not in dataset.cameras]
+    if missing:
+        raise LamRunError(f"{dataset.root}: the LAM reads camera(s) {missing}; the dataset has {dataset.cameras}")
+    return dataset, feature_cache(dataset, module, progress=progress)
+
+
 def open_windows(dataset, config: LamConfig, split: str | None, cache=None, successful_only: bool = True):
     from ssm_vla.data.windows import WindowDataset
 
@@ -344,17 +359,8 @@ def probe_checkpoint(ckpt: str | Path, data: str | Path, probe_windows: int = 20
                      ridges: Sequence[float] = RIDGE_GRID, batch: int = 64, progress: bool = True,
                      frozen=None) -> ProbeResult:
     """The action probe of a trained LAM on a dataset's train (fit) and val (score) episodes."""
-    from ssm_vla.data.dataset import Dataset, DatasetError
-
     module, _ = load_lam(ckpt, frozen=frozen)
-    try:
-        dataset = Dataset(data)
-    except DatasetError as exc:
-        raise LamRunError(str(exc)) from None
-    missing = [c for c in module.config.cameras if c not in dataset.cameras]
-    if missing:
-        raise LamRunError(f"{dataset.root}: the LAM reads camera(s) {missing}; the dataset has {dataset.cameras}")
-    cache = feature_cache(dataset, module, progress=progress)
+    dataset, cache = dataset_with_features(module, data, progress)
     train_windows = open_windows(dataset, module.config, "train", cache)
     val_windows = open_windows(dataset, module.config, "val", cache)
     if len(train_windows) < 2 or len(val_windows) < 2:
@@ -685,6 +691,7 @@ __all__ = [
     "TrainConfig",
     "TrainResult",
     "action_probe",
+    "dataset_with_features",
     "encode_tokens",
     "evaluate",
     "feature_cache",
