@@ -90,6 +90,11 @@ class LanguageEncoder(torch.nn.Module):
     def forward(self, texts: str | Sequence[str]) -> torch.Tensor:
         return self.encode(texts)
 
+    def token_count(self, text: str) -> int:
+        """Tokens the encoder reads of `text`, special tokens included, before truncation to max_length: a caller
+        can refuse a text that would be cut."""
+        return len(self.tokenizer(text, truncation=False)["input_ids"])
+
     def cached(self, text: str) -> torch.Tensor | None:
         return self._cache.get(text)
 

@@ -51,7 +51,7 @@ from ssm_vla.lam.probe import (
     token_features,
 )
 from ssm_vla.lam.quantizer import VectorQuantizer
-from ssm_vla.lam.schedule import build_optimizer, build_scheduler, warmup_cosine
+from ssm_vla.training.optim import build_optimizer, build_scheduler, warmup_cosine
 from ssm_vla.lam.tokens import export_tokens
 from ssm_vla.lam.train import (
     LamTrainingError,

@@ -21,6 +21,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ssm_vla.config import ConfigError, from_mapping, to_mapping
+from ssm_vla.encoders.spec import FrozenEncoderConfig
+from ssm_vla.training.optim import OptimConfig, optim_problems
+from ssm_vla.training.run_config import merge
 
 
 class LamError(ValueError):
@@ -29,20 +32,6 @@ class LamError(ValueError):
 
 class LamConfigError(LamError, ConfigError):
     """A LamConfig whose values cannot build a model (names the field and the constraint)."""
-
-
-@dataclass(frozen=True)
-class FrozenEncoderConfig:
-    """The frozen image encoder whose feature maps the LAM reads (ssm_vla.encoders.build_image_encoder).
-
-    feature_dim and feature_stride are stated here (not looked up) so a model can be built, and a
-    checkpoint checked, without loading the encoder's weights; building the encoder verifies them.
-    """
-
-    name: str = "dinov2_vitb14_reg"
-    options: dict[str, Any] = field(default_factory=dict)  # e.g. {"weights_path": ".../dinov2_vitb14_reg4_pretrain.pth"}
-    feature_dim: int = 768
-    feature_stride: int = 14
 
 
 @dataclass(frozen=True)
@@ -98,21 +87,6 @@ class LossConfig:
     lambda_lpips: float = 1.0
     lambda_depth: float = 0.01
     lpips_net: str = "alex"
-
-
-@dataclass(frozen=True)
-class OptimConfig:
-    """AdamW with a cosine schedule after a linear warm-up (the paper's values)."""
-
-    lr: float = 1e-4
-    weight_decay: float = 1e-5
-    betas: tuple[float, float] = (0.9, 0.999)
-    warmup_fraction: float = 0.05
-    min_lr_ratio: float = 0.0  # the cosine ends at lr * min_lr_ratio
-    # The paper says "total training step is set to 100" with no unit; the training CLI sets the real count.
-    total_steps: int = 100_000
-    batch_size: int = 256
-    grad_clip_norm: float | None = 1.0
 
 
 @dataclass(frozen=True)
@@ -176,10 +150,8 @@ class LamConfig:
                 raise LamConfigError(f"loss.{name} must be >= 0, got {getattr(self.loss, name)}")
         if self.loss.lpips_net not in ("alex", "vgg"):
             raise LamConfigError(f"loss.lpips_net must be 'alex' or 'vgg', got {self.loss.lpips_net!r}")
-        if not 0.0 <= self.optim.warmup_fraction < 1.0:
-            raise LamConfigError(f"optim.warmup_fraction must be in [0, 1), got {self.optim.warmup_fraction}")
-        if self.optim.lr <= 0 or self.optim.weight_decay < 0 or not 0.0 <= self.optim.min_lr_ratio <= 1.0:
-            raise LamConfigError("optim.lr must be > 0, weight_decay >= 0 and min_lr_ratio in [0, 1]")
+        for problem in optim_problems(self.optim):
+            raise LamConfigError(problem)
 
     @property
     def decoder_patch(self) -> int:
@@ -239,22 +211,12 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 }
 
 
-def _merge(base: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in overrides.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), dict) and key != "options":
-            out[key] = _merge(out[key], value)
-        else:
-            out[key] = value
-    return out
-
-
 def lam_preset(name: str, overrides: Mapping[str, Any] | None = None) -> LamConfig:
     """The preset `name` ("tiny" or "paper") with nested `overrides` applied (validated like a YAML file)."""
     if name not in PRESETS:
         raise LamConfigError(f"unknown LAM preset {name!r}; known: {', '.join(PRESETS)}")
-    data = _merge(to_mapping(LamConfig()), PRESETS[name])
-    return from_mapping(LamConfig, _merge(data, overrides or {}), where=f"LAM preset {name}")
+    data = merge(to_mapping(LamConfig()), PRESETS[name])
+    return from_mapping(LamConfig, merge(data, overrides or {}), where=f"LAM preset {name}")
 
 
 def lam_config_from_mapping(data: Mapping[str, Any], where: str = "LAM config") -> LamConfig:

@@ -22,9 +22,10 @@ from dataclasses import dataclass
 import torch
 
 from ssm_vla.lam.config import LamError, LossConfig
+from ssm_vla.training.errors import LossError
 
 
-class LamLossError(LamError, FloatingPointError):
+class LamLossError(LamError, LossError):
     """A loss term came out NaN or Inf (the message names the term)."""
 
 
@@ -74,22 +75,25 @@ class LossTerms:
         return out
 
 
-def check_finite(terms: dict[str, torch.Tensor | None]) -> None:
-    """Raise LamLossError naming every term that is NaN or Inf."""
+def check_finite(terms: dict[str, torch.Tensor | None], error: type[LossError] = LamLossError,
+                 what: str = "LAM") -> None:
+    """Raise `error` naming every term that is NaN or Inf."""
     bad = [f"{name} = {float(value.detach()) if value.numel() == 1 else 'non-finite values'}"
            for name, value in terms.items() if value is not None and not bool(torch.isfinite(value.detach()).all())]
     if bad:
-        raise LamLossError(f"non-finite LAM loss term(s): {', '.join(bad)}; check the inputs (NaN pixels or depth?), "
-                           "the learning rate, and the model for exploding activations")
+        raise error(f"non-finite {what} loss term(s): {', '.join(bad)}; check the inputs (NaN pixels or depth?), "
+                    "the learning rate, and the model for exploding activations")
 
 
 def reconstruction_loss(pred_rgb: torch.Tensor, pred_depth: torch.Tensor | None, target_rgb: torch.Tensor,
                         target_depth: torch.Tensor | None, lpips: torch.nn.Module, config: LossConfig,
-                        commitment: torch.Tensor) -> LossTerms:
-    """L_rec over N keyframes plus the commitment loss.
+                        commitment: torch.Tensor, error: type[LossError] = LamLossError,
+                        what: str = "LAM") -> LossTerms:
+    """L_rec over N keyframes plus the commitment loss (the VLA's vision loss is this with N = 1, no commitment).
 
     pred_rgb, target_rgb: (B, N, 3, S, S) in [0, 1]; pred_depth, target_depth: (B, N, S, S) metres or None
-    (no depth supervision). Raises LamLossError if any term is NaN/Inf.
+    (no depth supervision). `config` has lambda_rgb, lambda_lpips, lambda_depth. Raises `error` (LamLossError)
+    naming the term if any is NaN/Inf.
     """
     if pred_rgb.shape != target_rgb.shape:
         raise LamError(f"reconstruction_loss: predicted RGB {tuple(pred_rgb.shape)} and target "
@@ -105,12 +109,12 @@ def reconstruction_loss(pred_rgb: torch.Tensor, pred_depth: torch.Tensor | None,
                            f"same shape, got {None if target_depth is None else tuple(target_depth.shape)}")
         depth = gradient_aware_log_depth_loss(pred_depth.flatten(0, 1), target_depth.flatten(0, 1),
                                               flat_target).view(b, n).mean(0)  # (N,)
-    check_finite({"rgb_l2": l2, "lpips": perceptual, "depth": depth, "commitment": commitment})
+    check_finite({"rgb_l2": l2, "lpips": perceptual, "depth": depth, "commitment": commitment}, error, what)
     per_k = config.lambda_rgb * (l2 + config.lambda_lpips * perceptual)
     total = per_k.sum() + commitment
     if depth is not None:
         total = total + config.lambda_depth * depth.sum()
-    check_finite({"total": total})
+    check_finite({"total": total}, error, what)
     return LossTerms(total=total, rgb_l2=l2.sum(), lpips=perceptual.sum(),
                      depth=None if depth is None else depth.sum(), commitment=commitment, per_keyframe_rgb=per_k)
 

@@ -20,9 +20,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
+from ssm_vla.frames import resize_square
 from ssm_vla.lam.config import LamConfig, LamConfigError
 from ssm_vla.lam.losses import LossTerms, reconstruction_loss
 from ssm_vla.lam.metrics import depth_absrel, psnr
@@ -91,16 +91,10 @@ def _resize(x: torch.Tensor, size: int, config: LamConfig, what: str, depth: boo
     if not config.resize_frames:
         raise LamInputError(f"{what}: frames are {h}x{w}, the LAM takes {size}x{size} (LamConfig.image_size) and "
                             "resize_frames is off")
-    if h != w:
-        raise LamInputError(f"{what}: frames are {h}x{w}, not square; resizing to {size}x{size} would distort them: "
-                            "crop them square first")
-    lead = x.shape[:-3] if not depth else x.shape[:-2]
-    flat = x.reshape(-1, *x.shape[-3:]) if not depth else x.reshape(-1, 1, h, w)
-    if depth:
-        out = F.interpolate(flat, size=(size, size), mode="nearest-exact")
-        return out.reshape(*lead, size, size)
-    out = F.interpolate(flat, size=(size, size), mode="bilinear", antialias=True, align_corners=False).clamp(0, 1)
-    return out.reshape(*lead, x.shape[-3], size, size)
+    try:
+        return resize_square(x, size, depth)
+    except ValueError as exc:
+        raise LamInputError(f"{what}: {exc}") from None
 
 
 def frames_from_batch(batch: Mapping[str, Any], config: LamConfig) -> LamFrames:

@@ -21,13 +21,8 @@ import torch
 from safetensors.torch import save_file
 
 from ssm_vla.lam.checkpoint import LamRunError
-from ssm_vla.lam.train import (
-    _loader,
-    dataset_with_features,
-    encode_tokens,
-    load_lam,
-    open_windows,
-)
+from ssm_vla.lam.train import dataset_with_features, encode_tokens, load_lam, open_windows
+from ssm_vla.training.data import subset_loader
 
 FORMAT = "ssm_vla.lam_tokens"
 FORMAT_VERSION = 1
@@ -42,7 +37,7 @@ def export_tokens(ckpt: str | Path, data: str | Path, out: str | Path, progress:
     cfg = module.config
     dataset, cache = dataset_with_features(module, data, progress)
     windows = open_windows(dataset, cfg, split=None, cache=cache, successful_only=False)
-    tokens, _, _ = encode_tokens(module, _loader(windows, list(range(len(windows))), batch, 0))
+    tokens, _, _ = encode_tokens(module, subset_loader(windows, list(range(len(windows))), batch, 0))
     dtype = torch.uint8 if cfg.quantizer.codebook_size <= 256 else torch.int16
     per_episode: dict[int, list[int]] = {}
     for row, (episode, t) in enumerate(windows.index):

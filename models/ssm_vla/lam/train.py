@@ -10,38 +10,26 @@ Configuration (docs/LAM.md "Training"): a run is a LamConfig (the model, its los
 train: {...}}`; `--set lam.a.b=VALUE` / `--set train.x=VALUE` override single fields (VALUE parsed as YAML);
 `--ablation one_frame|no_depth` applies `ABLATIONS`; `--steps S` sets `lam.optim.total_steps`.
 
-Data parallel: under `torchrun --nproc_per_node=K` (WORLD_SIZE > 1) the same call initialises torch.distributed
-(gloo on CPU, nccl on CUDA), wraps the LamModule in DistributedDataParallel and gives each rank its share of
-every global batch (`optim.batch_size` is the global batch). Only rank 0 logs, validates, shows progress and
-writes checkpoints. The quantiser all-reduces its EMA statistics (quantizer.py), so the codebooks stay equal.
+The loop itself (progress, validation, checkpoints, resume, NaN stop, torchrun data parallel) is the shared one,
+ssm_vla.training.loop; this module is the LAM's TrainingTask: its data, validation figures, probe and curves.
+Under `torchrun --nproc_per_node=K` each rank gets its share of every global batch (`optim.batch_size` is the
+global batch); the quantiser all-reduces its EMA statistics (quantizer.py), so the codebooks stay equal.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import time
-from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-import yaml
 from tqdm import tqdm
 
 from ssm_vla.action_space import get_action_space
 from ssm_vla.config import ConfigError, from_mapping, to_mapping
-from ssm_vla.lam.checkpoint import (
-    CHECKPOINTS,
-    LAST,
-    LamRunError,
-    flatten_optimizer_state,
-    open_checkpoint,
-    write_checkpoint,
-)
+from ssm_vla.lam.checkpoint import LamRunError, open_checkpoint
 from ssm_vla.lam.config import (
     ABLATIONS,
     PRESETS,
@@ -51,99 +39,55 @@ from ssm_vla.lam.config import (
     lam_config_from_mapping,
     lam_preset,
 )
-from ssm_vla.lam.losses import LamLossError
 from ssm_vla.lam.module import LamModule, _resize, frames_from_batch
 from ssm_vla.lam.probe import RIDGE_GRID, ProbeResult, action_probe_from_tokens
-from ssm_vla.lam.schedule import build_optimizer, build_scheduler
+from ssm_vla.training.checkpoint import Checkpoint
+from ssm_vla.training.config import TrainConfig as LoopConfig
+from ssm_vla.training.data import spread, subset_loader
+from ssm_vla.training.distributed import Dist
+from ssm_vla.training.errors import TaskErrors, TrainingStopped
+from ssm_vla.training.loop import FinalContext, TrainResult, check_run_dir, run_training
+from ssm_vla.training.records import finite_figures, pyplot, save_figure
+from ssm_vla.training.run_config import resolve_overrides
 
 
-class LamTrainingError(LamError):
+class LamTrainingError(LamError, TrainingStopped):
     """Training stopped (a NaN/Inf loss or gradient, ...): names the step and the cause, and the last good checkpoint."""
 
 
 @dataclass(frozen=True)
-class TrainConfig:
-    """How the training loop runs (the model, losses, optimiser, batch size and step count are in LamConfig)."""
+class TrainConfig(LoopConfig):
+    """How the LAM's training loop runs (the model, losses, optimiser, batch size and step count are in LamConfig):
+    the shared loop settings plus the action probe's."""
 
-    val_every: int = 100  # steps between validations (and curve updates); the last step always validates
-    val_batches: int = 8  # batches of validation windows, spread evenly over the val split; 0 = all windows
-    checkpoint_every: int = 200  # steps between checkpoints; the last step always writes one
-    keep_checkpoints: int = 3  # newest checkpoints kept (0 = all)
-    seed: int = 0  # model initialisation, data order, quantiser restarts
-    num_workers: int = 0  # DataLoader worker processes (0: load in the training process, best on 2 cores)
-    threads: int = 0  # torch intra-op threads per process; 0 = torch's default
     probe_windows: int = 2000  # at most this many windows per split for the action probe (evenly spaced)
     # ridges the action probe chooses from by leave-episodes-out cross-validation on the training windows
     probe_ridges: tuple[float, ...] = RIDGE_GRID
-    feature_cache: bool = True  # encode every frame once with the frozen encoder (dataset/features/...)
 
     def __post_init__(self) -> None:
-        for name in ("val_every", "checkpoint_every"):
-            if getattr(self, name) < 1:
-                raise LamConfigError(f"train.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("val_batches", "keep_checkpoints", "num_workers", "threads", "probe_windows"):
-            if getattr(self, name) < 0:
-                raise LamConfigError(f"train.{name} must be >= 0, got {getattr(self, name)}")
+        try:
+            super().__post_init__()
+        except ConfigError as exc:
+            raise LamConfigError(str(exc)) from None
+        if self.probe_windows < 0:
+            raise LamConfigError(f"train.probe_windows must be >= 0, got {self.probe_windows}")
         if not self.probe_ridges or min(self.probe_ridges) <= 0:
             raise LamConfigError(f"train.probe_ridges must be a non-empty list of ridges > 0, got {self.probe_ridges}")
+
+
+ERRORS = TaskErrors(run=LamRunError, stopped=LamTrainingError, config=LamConfigError)
 
 
 # ---------------------------------------------------------------------------------------------- configuration
 
 
-def _parse_set(item: str) -> tuple[list[str], Any]:
-    if "=" not in item:
-        raise LamConfigError(f"--set {item!r}: expected SECTION.KEY=VALUE, e.g. lam.future=1 or train.val_every=50")
-    key, raw = item.split("=", 1)
-    parts = key.strip().split(".")
-    if parts[0] not in ("lam", "train") or len(parts) < 2 or not all(parts):
-        raise LamConfigError(f"--set {item!r}: the key must start with 'lam.' or 'train.' (e.g. lam.future=1)")
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError as exc:
-        raise LamConfigError(f"--set {item!r}: value is not valid YAML: {exc}") from None
-    return parts, value
-
-
-def _nested_set(data: dict[str, Any], keys: list[str], value: Any) -> None:
-    for key in keys[:-1]:
-        data = data.setdefault(key, {})
-        if not isinstance(data, dict):
-            raise LamConfigError(f"--set: {'.'.join(keys)}: {key} is not a section")
-    data[keys[-1]] = value
-
-
 def resolve_run_config(config: str | Path, sets: Sequence[str] = (), ablations: Sequence[str] = (),
                        steps: int | None = None) -> tuple[LamConfig, TrainConfig]:
     """(LamConfig, TrainConfig) from a preset name or YAML file, ablations, `--set` overrides and a step count."""
-    name = str(config)
-    if name in PRESETS:
-        preset, lam_over, train_over = name, {}, {}
-    else:
-        path = Path(name)
-        if not path.is_file():
-            raise LamConfigError(f"--config {name!r}: neither a preset ({', '.join(PRESETS)}) nor a YAML file")
-        try:
-            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise LamConfigError(f"{path}: cannot read the run configuration: {exc}") from None
-        if not isinstance(data, dict) or set(data) - {"preset", "lam", "train"}:
-            raise LamConfigError(f"{path}: expected a mapping with keys preset, lam, train; got "
-                                 f"{sorted(data) if isinstance(data, dict) else type(data).__name__}")
-        preset, lam_over, train_over = data.get("preset", "paper"), dict(data.get("lam") or {}), dict(
-            data.get("train") or {})
-    for ablation in ablations:
-        if ablation not in ABLATIONS:
-            raise LamConfigError(f"unknown ablation {ablation!r}; known: {', '.join(ABLATIONS)}")
-        lam_over.update(ABLATIONS[ablation])
-    for item in sets:
-        keys, value = _parse_set(item)
-        _nested_set(lam_over if keys[0] == "lam" else train_over, keys[1:], value)
-    if steps is not None:
-        _nested_set(lam_over, ["optim", "total_steps"], int(steps))
+    run = resolve_overrides(config, "lam", tuple(PRESETS), ABLATIONS, sets, ablations, steps, error=LamConfigError)
     try:
-        lam = lam_preset(preset, lam_over)
-        train = from_mapping(TrainConfig, train_over, where="train")
+        lam = lam_preset(run.preset, run.model)
+        train = from_mapping(TrainConfig, run.train, where="train")
     except ConfigError as exc:
         raise LamConfigError(str(exc)) from None
     return lam, train
@@ -203,94 +147,6 @@ def open_windows(dataset, config: LamConfig, split: str | None, cache=None, succ
                          successful_only=successful_only, features=cache)
 
 
-class StepBatches(torch.utils.data.Sampler):
-    """Batches of window indices for optimiser steps start..total-1 of one rank.
-
-    Epoch e is a permutation seeded by seed + e; step j of an epoch takes the j-th global batch of it and rank r
-    its r-th slice. A step's batch depends only on (seed, step), so a resumed run reads exactly the batches a
-    straight run would (DistributedSampler has no way to start mid-epoch).
-    """
-
-    def __init__(self, size: int, batch: int, world: int, rank: int, seed: int, start: int, total: int) -> None:
-        self.size, self.batch, self.world, self.rank = size, batch, world, rank
-        self.seed, self.start, self.total = seed, start, total
-        self.per_epoch = size // (batch * world)
-        if self.per_epoch < 1:
-            raise LamConfigError(f"{size} training windows are fewer than one global batch of {batch * world} "
-                                 "(lam.optim.batch_size): lower the batch size or add episodes")
-
-    def __len__(self) -> int:
-        return max(0, self.total - self.start)
-
-    def __iter__(self) -> Iterator[list[int]]:
-        epoch, order = None, None
-        for step in range(self.start, self.total):
-            if step // self.per_epoch != epoch:
-                epoch = step // self.per_epoch
-                order = torch.randperm(self.size, generator=torch.Generator().manual_seed(self.seed + epoch))
-            first = (step % self.per_epoch) * self.batch * self.world + self.rank * self.batch
-            yield order[first:first + self.batch].tolist()
-
-
-def spread(count: int, limit: int) -> list[int]:
-    """`limit` indices spread evenly over range(count) (all of them if limit is 0 or count <= limit)."""
-    if limit <= 0 or count <= limit:
-        return list(range(count))
-    return sorted({int(i) for i in np.linspace(0, count - 1, limit).round()})
-
-
-def _loader(windows, indices: list[int], batch: int, workers: int) -> torch.utils.data.DataLoader:
-    subset = torch.utils.data.Subset(windows, indices)
-    # Its own generator: creating a loader must not draw from the global RNG (resume reproducibility).
-    return torch.utils.data.DataLoader(subset, batch_size=batch, shuffle=False, num_workers=workers,
-                                       generator=torch.Generator().manual_seed(0))
-
-
-# ---------------------------------------------------------------------------------------------- distributed
-
-
-@dataclass
-class Dist:
-    world: int = 1
-    rank: int = 0
-    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-    def barrier(self) -> None:
-        if self.world > 1:
-            torch.distributed.barrier()
-
-    def any(self, flag: bool) -> bool:
-        """True on every rank if `flag` is True on any rank."""
-        if self.world == 1:
-            return flag
-        value = torch.tensor([1.0 if flag else 0.0], device=self.device)
-        torch.distributed.all_reduce(value, op=torch.distributed.ReduceOp.MAX)
-        return bool(value.item() > 0)
-
-
-def init_distributed(device: str | None = None) -> Dist:
-    """torch.distributed from torchrun's environment (WORLD_SIZE, RANK, LOCAL_RANK); a single process otherwise."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    local = int(os.environ.get("LOCAL_RANK", "0"))
-    cuda = torch.cuda.is_available() if device is None else device.startswith("cuda")
-    if world > 1:
-        if not torch.distributed.is_initialized():
-            torch.distributed.init_process_group("nccl" if cuda else "gloo")
-        rank = torch.distributed.get_rank()
-    else:
-        rank = 0
-    if cuda:
-        torch.cuda.set_device(local)
-        dev = torch.device("cuda", local)
-    else:
-        dev = torch.device(device or "cpu")
-    return Dist(world, rank, dev)
-
-
 # ---------------------------------------------------------------------------------------------- evaluation
 
 
@@ -346,10 +202,9 @@ def encode_tokens(module: LamModule, loader) -> tuple[torch.Tensor, torch.Tensor
 def action_probe(module: LamModule, train_windows, val_windows, config: TrainConfig, batch: int) -> ProbeResult:
     """How much the latent tokens say about the executed actions on held-out episodes (ssm_vla.lam.probe)."""
     cfg = module.config
-    x_tr, y_tr, ep_tr = encode_tokens(module, _loader(train_windows, spread(len(train_windows), config.probe_windows),
-                                                      batch, config.num_workers))
-    x_va, y_va, _ = encode_tokens(module, _loader(val_windows, spread(len(val_windows), config.probe_windows),
-                                                  batch, config.num_workers))
+    train_rows, val_rows = spread(len(train_windows), config.probe_windows), spread(len(val_windows), config.probe_windows)
+    x_tr, y_tr, ep_tr = encode_tokens(module, subset_loader(train_windows, train_rows, batch, config.num_workers))
+    x_va, y_va, _ = encode_tokens(module, subset_loader(val_windows, val_rows, batch, config.num_workers))
     space = get_action_space(train_windows.dataset.index["action_space"])
     return action_probe_from_tokens(x_tr, y_tr, ep_tr, x_va, y_va, cfg.quantizer.codebook_size, space,
                                     cfg.future, cfg.stride, config.probe_ridges)
@@ -373,19 +228,9 @@ def probe_checkpoint(ckpt: str | Path, data: str | Path, probe_windows: int = 20
 # ---------------------------------------------------------------------------------------------- curves
 
 
-def read_metrics(path: Path) -> list[dict[str, Any]]:
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
-
-
 def plot_curves(records: list[dict[str, Any]], out: Path) -> Path:
     """RUN/curves.png: training loss terms (log scale) and validation PSNR against the copy baseline."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     train = [r for r in records if r["split"] == "train"]
     val = [r for r in records if r["split"] == "val"]
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
@@ -415,225 +260,84 @@ def plot_curves(records: list[dict[str, Any]], out: Path) -> Path:
     axes[2].set_title("validation depth AbsRel, codebook use")
     axes[2].legend(fontsize=7)
     fig.tight_layout()
-    tmp = out.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out)
 
 
 # ---------------------------------------------------------------------------------------------- training
 
 
-@dataclass
-class TrainResult:
-    run_dir: Path
-    checkpoint: Path
-    figures: dict[str, Any]
+class LamTask:
+    """The Farsighted-LAM as a task of the shared training loop (ssm_vla.training.loop)."""
 
+    section = "lam"
+    errors = ERRORS
+    sync_buffers = False  # the quantiser keeps its codebooks equal across ranks itself
 
-def _rng_state() -> dict[str, torch.Tensor]:
-    state = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        for i, s in enumerate(torch.cuda.get_rng_state_all()):
-            state[f"cuda.{i}"] = s
-    return state
+    def __init__(self, lam: LamConfig, train: TrainConfig, data: str | Path,
+                 frozen: tuple[torch.nn.Module, torch.nn.Module] | None = None) -> None:
+        self.lam, self.train, self.data, self.frozen = lam, train, data, frozen
+        self.optim = lam.optim
 
+    def config_mapping(self) -> dict[str, Any]:
+        return run_config_mapping(self.lam, self.train)
 
-def _set_rng_state(state: Mapping[str, torch.Tensor]) -> None:
-    torch.set_rng_state(state["torch"])
-    cuda = [state[k] for k in sorted(k for k in state if k.startswith("cuda."))]
-    if cuda and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(cuda[:torch.cuda.device_count()])
+    def build_module(self, device: torch.device) -> LamModule:
+        if self.frozen is not None:
+            module = LamModule(self.lam, image_encoder=self.frozen[0], lpips=self.frozen[1])
+        else:
+            module = LamModule(self.lam)
+        return module.to(device)
 
+    def trainable(self, module: LamModule) -> torch.nn.Module:
+        return module.model
 
-def _check_run_dir(run_dir: Path, resume: bool) -> None:
-    has_checkpoint = (run_dir / LAST).exists() or (run_dir / CHECKPOINTS).is_dir()
-    if resume and not has_checkpoint:
-        raise LamRunError(f"{run_dir}: nothing to resume (no '{LAST}' checkpoint)")
-    if not resume and run_dir.exists() and any(run_dir.iterdir()):
-        raise LamRunError(f"{run_dir}: already exists and is not empty; pass --resume to continue its last "
-                          "checkpoint, or choose another --out")
+    def open_data(self, module: LamModule, dist: Dist, progress: bool):
+        from ssm_vla.data.dataset import Dataset, DatasetError
 
+        try:
+            dataset = Dataset(self.data)
+        except DatasetError as exc:
+            raise LamRunError(str(exc)) from None
+        cache = None
+        if self.train.feature_cache:
+            if dist.main:
+                cache = feature_cache(dataset, module, progress=progress)
+            dist.barrier()
+            cache = cache or feature_cache(dataset, module, build=False)
+        try:
+            train_windows = open_windows(dataset, self.lam, "train", cache)
+            val_windows = open_windows(dataset, self.lam, "val", cache)
+        except DatasetError as exc:
+            raise LamRunError(str(exc)) from None
+        if not len(val_windows):
+            raise LamRunError(f"{dataset.root}: no validation windows (val episodes with more than "
+                              f"{self.lam.future * self.lam.stride} steps); the figures need held-out episodes")
+        return train_windows, val_windows
 
-def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path, run_dir: str | Path,
-              resume: bool = False, until: int | None = None, progress: bool = True,
-              frozen: tuple[torch.nn.Module, torch.nn.Module] | None = None, device: str | None = None) -> TrainResult:
-    """Train (or resume) a LAM run; returns the checkpoint and the figures (see docs/LAM.md "Training").
-
-    lam/train None with resume: the checkpoint's own config. `until`: stop after that step (checkpoint written),
-    to be resumed later. `frozen`: (image encoder, LPIPS) to reuse instead of building them (tests).
-    """
-    from ssm_vla.data.dataset import Dataset, DatasetError
-
-    run_dir = Path(run_dir)
-    _check_run_dir(run_dir, resume)
-    checkpoint = open_checkpoint(run_dir) if resume else None
-    if checkpoint is not None:
-        saved_lam = lam_config_from_mapping(checkpoint.config["lam"], where=f"{checkpoint.path} config")
-        lam = lam or saved_lam
-        train = train or from_mapping(TrainConfig, checkpoint.config.get("train", {}), where="checkpoint train")
-    if lam is None or train is None:
-        raise LamConfigError("train_lam: a LamConfig and a TrainConfig are needed unless resuming")
-    dist = init_distributed(device)
-    dist.barrier()  # every rank has checked the run directory before rank 0 writes into it
-    if train.threads:
-        torch.set_num_threads(train.threads)
-    total = lam.optim.total_steps
-    stop = min(total, until) if until is not None else total
-    if lam.optim.batch_size % dist.world:
-        raise LamConfigError(f"lam.optim.batch_size {lam.optim.batch_size} is not divisible by the "
-                             f"{dist.world} processes (it is the global batch)")
-    batch = lam.optim.batch_size // dist.world
-    try:
-        dataset = Dataset(data)
-    except DatasetError as exc:
-        raise LamRunError(str(exc)) from None
-
-    torch.manual_seed(train.seed)
-    if frozen is not None:
-        module = LamModule(lam, image_encoder=frozen[0], lpips=frozen[1])
-    else:
-        module = LamModule(lam)
-    module.to(dist.device)
-    cache = None
-    if train.feature_cache:
-        if dist.main:
-            cache = feature_cache(dataset, module, progress=progress)
-        dist.barrier()
-        cache = cache or feature_cache(dataset, module, build=False)
-    try:
-        train_windows = open_windows(dataset, lam, "train", cache)
-        val_windows = open_windows(dataset, lam, "val", cache)
-    except DatasetError as exc:
-        raise LamRunError(str(exc)) from None
-    if not len(val_windows):
-        raise LamRunError(f"{dataset.root}: no validation windows (val episodes with more than "
-                          f"{lam.future * lam.stride} steps); the figures need held-out episodes")
-
-    optimizer = build_optimizer(module, lam.optim)
-    scheduler = build_scheduler(optimizer, lam.optim)
-    named = [(n, p) for n, p in module.named_parameters() if p.requires_grad]
-    param_names, params = [n for n, _ in named], [p for _, p in named]
-    start = 0
-    if checkpoint is not None:
-        where = str(checkpoint.path)
+    def load_model(self, module: LamModule, checkpoint: Checkpoint) -> None:
         module.model.load_checkpoint_state(checkpoint.model_state(), saved_config=checkpoint.config["lam"],
-                                           where=where)
-        optimizer.load_state_dict(checkpoint.optimizer_state(param_names, params))
-        scheduler.load_state_dict(checkpoint.trainer["scheduler"])
-        _set_rng_state(checkpoint.rng_state())
-        start = checkpoint.step
-    net: torch.nn.Module = module
-    if dist.world > 1:
-        import inspect
+                                           where=str(checkpoint.path))
 
-        ddp = torch.nn.parallel.DistributedDataParallel
-        # Buffers are synced once at construction (same initial codebook), not before every forward: the
-        # quantiser keeps the codebooks equal with its own all-reduce of the EMA statistics.
-        no_forward_sync = ({"forward_sync_buffers": False} if "forward_sync_buffers" in
-                           inspect.signature(ddp.__init__).parameters else {"broadcast_buffers": False})
-        net = ddp(module, device_ids=[dist.device.index] if dist.device.type == "cuda" else None, **no_forward_sync)
-
-    metrics_path = run_dir / "metrics.jsonl"
-    if dist.main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        kept = [r for r in read_metrics(metrics_path) if r["step"] <= start]  # drop steps after the checkpoint
-        metrics_path.write_text("".join(json.dumps(r) + "\n" for r in kept), encoding="utf-8")
-    val_loader = _loader(val_windows, spread(len(val_windows), train.val_batches * batch), batch, train.num_workers)
-    sampler = StepBatches(len(train_windows), batch, dist.world, dist.rank, train.seed, start, stop)
-    loader = torch.utils.data.DataLoader(train_windows, batch_sampler=sampler, num_workers=train.num_workers,
-                                         generator=torch.Generator().manual_seed(train.seed))
-    config_mapping = run_config_mapping(lam, train)
-    last_good = str((run_dir / LAST).resolve()) if (run_dir / LAST).exists() else None
-
-    def save(step: int, val: dict[str, float] | None) -> Path:
-        bad = [n for n, t in module.model.state_dict().items() if t.is_floating_point() and not torch.isfinite(t).all()]
-        if bad:
-            raise LamTrainingError(f"step {step}: non-finite model state ({', '.join(bad[:5])}); no checkpoint "
-                                   f"written; last good checkpoint: {last_good or 'none'}")
-        tensors, rest = flatten_optimizer_state(optimizer.state_dict(), param_names, params)
-        trainer_state = {"step": step, "epoch": step // sampler.per_epoch, "seed": train.seed,
-                         "world_size": dist.world, "scheduler": scheduler.state_dict(), "val": val}
-        return write_checkpoint(run_dir, step, module.model.state_dict(), tensors, rest, _rng_state(),
-                                config_mapping, trainer_state, keep=train.keep_checkpoints)
-
-    def validate(step: int) -> dict[str, float]:
-        val = evaluate(module, val_loader)
-        val.update(codebook_size=lam.quantizer.codebook_size)
-        record = {"split": "val", "step": step, **val}
-        with metrics_path.open("a", encoding="utf-8") as f:
-            f.write(json.dumps(record) + "\n")
-        plot_curves(read_metrics(metrics_path), run_dir / "curves.png")
+    def evaluate(self, module: LamModule, loader) -> dict[str, Any]:
+        val = evaluate(module, loader)
+        val.update(codebook_size=self.lam.quantizer.codebook_size)
         return val
 
-    module.train()
-    bar = tqdm(total=stop, initial=start, desc="train lam", unit="step", disable=not (progress and dist.main),
-               mininterval=1.0, dynamic_ncols=True)
-    train_time, samples, val = 0.0, 0, None
-    step = start
-    tick = time.perf_counter()
-    try:
-        for windows in loader:
-            step += 1
-            out, failure = None, None
-            try:
-                out = net(windows)
-            except LamLossError as exc:
-                failure = str(exc)
-            if dist.any(failure is not None):
-                raise LamTrainingError(
-                    f"step {step}: {failure or 'a non-finite loss on another rank'}; training stopped without "
-                    f"writing a checkpoint from this state; last good checkpoint: {last_good or 'none'} "
-                    "(continue from it with --resume)")
-            optimizer.zero_grad(set_to_none=True)
-            out.loss.backward()
-            clip = lam.optim.grad_clip_norm
-            grad_norm = torch.nn.utils.clip_grad_norm_(params, clip if clip else float("inf"))
-            if dist.any(not bool(torch.isfinite(grad_norm))):
-                raise LamTrainingError(
-                    f"step {step}: non-finite gradient norm ({float(grad_norm)}) with a finite loss "
-                    f"({float(out.loss.detach())}); no checkpoint written from this state; last good checkpoint: "
-                    f"{last_good or 'none'} (continue from it with --resume)")
-            lr = optimizer.param_groups[0]["lr"]
-            optimizer.step()
-            scheduler.step()
-            now = time.perf_counter()
-            train_time += now - tick
-            samples += batch * dist.world
-            if dist.main:
-                record = {"split": "train", "step": step, **out.metrics, "lr": lr, "grad_norm": float(grad_norm),
-                          "samples_per_s": samples / max(train_time, 1e-9)}
-                with metrics_path.open("a", encoding="utf-8") as f:
-                    f.write(json.dumps(record) + "\n")
-                bar.set_postfix(loss=f"{out.metrics['loss']:.4f}", psnr=f"{out.metrics['psnr_rgb']:.1f}",
-                                sps=f"{record['samples_per_s']:.1f}", refresh=False)
-                bar.update(1)
-                final = step == stop
-                if step % train.val_every == 0 or final:
-                    val = validate(step)
-                if step % train.checkpoint_every == 0 or final:
-                    last_good = str(save(step, val))
-            dist.barrier()
-            tick = time.perf_counter()
-    finally:
-        bar.close()
-    if step == start and dist.main:  # nothing left to train (resumed at the end): still report figures
-        val = validate(step)
-    figures: dict[str, Any] = {}
-    if dist.main:
-        records = read_metrics(metrics_path)
-        train_records = [r for r in records if r["split"] == "train"]
-        val = val or evaluate(module, val_loader)
+    def plot_curves(self, records: list[dict[str, Any]], out: Path) -> Path:
+        return plot_curves(records, out)
+
+    def postfix(self, metrics: Mapping[str, Any]) -> dict[str, str]:
+        return {"loss": f"{metrics['loss']:.4f}", "psnr": f"{metrics['psnr_rgb']:.1f}"}
+
+    def figures(self, module: LamModule, context: FinalContext) -> dict[str, Any]:
+        lam, val = self.lam, context.val
         try:
-            probe = action_probe(module, train_windows, val_windows, train, batch).figures()
+            probe = action_probe(module, context.train_windows, context.val_windows, self.train,
+                                 context.batch).figures()
         except ValueError as exc:  # a split with fewer than 2 windows: nothing to fit or to score
             tqdm.write(f"action probe skipped: {exc}")
             probe = {"action_probe_r2": math.nan}
-        last_losses = [r["loss"] for r in train_records[-10:]]
         figures = {
-            "loss_first": train_records[0]["loss"] if train_records else None,
-            "loss_last": float(np.mean(last_losses)) if last_losses else None,
             "val_psnr_rgb": val["psnr_rgb"],
             "val_psnr_rgb_copy_baseline": val["psnr_rgb_copy"],
             "val_psnr_rgb_other_z": val.get("psnr_rgb_other_z"),
@@ -647,24 +351,31 @@ def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path
             "stride": lam.stride,
             "codebook_size": lam.quantizer.codebook_size,
             **probe,
-            "samples_per_s": samples / train_time if train_time > 0 else None,
-            "steps": step,
-            "total_steps": total,
-            "world_size": dist.world,
-            "train_windows": len(train_windows),
-            "val_windows": len(val_windows),
             "val_windows_evaluated": val["windows"],
         }
         for k in range(1, lam.future + 1):
             figures[f"val_psnr_rgb_k{k}"] = val.get(f"psnr_rgb_k{k}")
-    dist.barrier()
-    final_checkpoint = (run_dir / LAST).resolve()
-    return TrainResult(run_dir, final_checkpoint, figures)
+        return figures
 
 
-def finite_figures(figures: Mapping[str, Any]) -> dict[str, Any]:
-    """NaN/Inf floats -> None, so --json stays valid JSON."""
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in figures.items()}
+def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path, run_dir: str | Path,
+              resume: bool = False, until: int | None = None, progress: bool = True,
+              frozen: tuple[torch.nn.Module, torch.nn.Module] | None = None, device: str | None = None) -> TrainResult:
+    """Train (or resume) a LAM run; returns the checkpoint and the figures (see docs/LAM.md "Training").
+
+    lam/train None with resume: the checkpoint's own config. `until`: stop after that step (checkpoint written),
+    to be resumed later. `frozen`: (image encoder, LPIPS) to reuse instead of building them (tests).
+    """
+    run_dir = Path(run_dir)
+    check_run_dir(run_dir, resume, LamRunError)
+    checkpoint = open_checkpoint(run_dir) if resume else None
+    if checkpoint is not None:
+        saved_lam = lam_config_from_mapping(checkpoint.config["lam"], where=f"{checkpoint.path} config")
+        lam = lam or saved_lam
+        train = train or from_mapping(TrainConfig, checkpoint.config.get("train", {}), where="checkpoint train")
+    if lam is None or train is None:
+        raise LamConfigError("train_lam: a LamConfig and a TrainConfig are needed unless resuming")
+    return run_training(LamTask(lam, train, data, frozen), train, run_dir, checkpoint, until, progress, device)
 
 
 def load_lam(path: str | Path, requested: LamConfig | None = None, device: str = "cpu",
@@ -687,6 +398,7 @@ def load_lam(path: str | Path, requested: LamConfig | None = None, device: str =
 
 
 __all__ = [
+    "LamTask",
     "LamTrainingError",
     "TrainConfig",
     "TrainResult",
@@ -695,12 +407,14 @@ __all__ = [
     "encode_tokens",
     "evaluate",
     "feature_cache",
+    "finite_figures",
     "load_lam",
     "open_windows",
     "probe_checkpoint",
     "plot_curves",
     "resolve_run_config",
     "run_config_mapping",
+    "spread",
     "train_lam",
     "window_spec",
 ]

@@ -26,6 +26,8 @@ def _parse(field: dataclasses.Field, text: str):
         if text.lower() not in ("true", "false"):
             raise ValueError(f"launch argument {field.name} must be true or false, got {text!r}")
         return text.lower() == "true"
+    if field.type in (int, "int"):
+        return int(text)
     return text
 
 

@@ -64,6 +64,9 @@ class GraphOptions:
     # AgileX's stock launch remaps the driver's command input to /joint_states; set this when the
     # driver was started that way so the executor's commands reach it.
     stock_driver_launch: bool = False
+    # Side of the square frames camera_ingest publishes (px); 0 = camera_ingest's own default. A policy
+    # checkpoint states the size it was trained on, so collection and evaluation pass it here.
+    camera_size: int = 0
 
 
 def build_graph(options: GraphOptions | None = None) -> Graph:
@@ -90,7 +93,12 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         if options.expert_policy:
             bridge.update(expert_policy=True, expert_action_space=options.action_space)
         nodes.append(NodeSpec("piper_sim_bridge", "sim_bridge", "piper_sim_bridge", bridge))
-    nodes.append(NodeSpec("ssm_vla_policy", "camera_ingest", "camera_ingest", dict(sim_time)))
+    if options.camera_size < 0:
+        raise ValueError(f"camera_size must be >= 0 (0 = camera_ingest's default), got {options.camera_size}")
+    ingest = dict(sim_time)
+    if options.camera_size:
+        ingest.update(output_width=options.camera_size, output_height=options.camera_size)
+    nodes.append(NodeSpec("ssm_vla_policy", "camera_ingest", "camera_ingest", ingest))
     executor_remaps: tuple[tuple[str, str], ...] = ()
     if options.profile == "robot" and options.stock_driver_launch:
         executor_remaps = ((DRIVER.joint_command, "/joint_states"),)

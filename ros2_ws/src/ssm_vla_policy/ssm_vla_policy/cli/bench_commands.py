@@ -23,6 +23,8 @@ TARGETS = {
               "recorder CPU, bytes per second",
     "transport": "observation latency, camera stamp to an Observation subscriber, 2 x RGB-D 480x640 at 30 Hz, "
                  "with and without the Fast DDS shared-memory profile",
+    "policy": "batch-1 SSM-VLA inference per stage (encode per image, trunk, head, total; p50/p99), eager and "
+              "compiled, for the tiny preset and its ACT baseline (or --ckpt; --paper adds the paper preset)",
 }
 
 
@@ -363,6 +365,26 @@ def _bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     out["logs"] = log_dir
 
 
+def _bench_policy(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.vla.bench import bench_policy
+    from ssm_vla.vla.config import VlaError
+
+    presets = ["tiny", "baseline_act"] + (["paper"] if args.paper else [])
+    modes = (False,) if args.no_compile else (False, True)
+    try:
+        data = bench_policy(presets, args.ckpt, iterations=args.iterations, threads=args.threads, compile_modes=modes,
+                            device=args.device)
+    except VlaError as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    data["machine"] = _machine()
+    lines = [f"threads {data['threads']}, device {data['device']}"]
+    for name, fig in data["policies"].items():
+        lines.append(f"  {name:<28} total p50 {fig['total_ms']['p50']:7.2f} ms (p99 {fig['total_ms']['p99']:.2f}); "
+                     f"encode {fig['encode_ms_per_image']['p50']:.2f} ms/image, trunk {fig['trunk_ms']['p50']:.2f}, "
+                     f"head {fig['head_ms']['p50']:.2f}")
+    return CommandResult(data, "\n".join(lines))
+
+
 def _handler(args: argparse.Namespace) -> CommandResult:
     if args.target == "executor":
         data = {"machine": _machine()}
@@ -381,6 +403,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
 
         data = bench_record.run(args)
         return CommandResult(data, "\n".join(f"{k:<28} {v}" for k, v in data.items()))
+    if args.target == "policy":
+        return _bench_policy(args)
     if args.target != "sim":
         raise CliError(f"'bench {args.target}' is not available in this release: {TARGETS[args.target]}", exit_code=2)
     data = _bench_sim(args)
@@ -400,4 +424,10 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                         help="executor: what runs its control cycle (default: its 200 Hz control thread)")
     parser.add_argument("--priority", type=int, default=50,
                         help="executor: SCHED_FIFO priority of its control thread, 0 = normal (default 50)")
+    parser.add_argument("--ckpt", help="policy: a trained VLA run instead of the presets (random weights)")
+    parser.add_argument("--paper", action="store_true", help="policy: also the paper preset (CPU cost only)")
+    parser.add_argument("--iterations", type=int, default=50, help="policy: timed decisions per policy (default 50)")
+    parser.add_argument("--threads", type=int, default=0, help="policy: torch threads (default: torch's)")
+    parser.add_argument("--device", default="cpu", help="policy: torch device (default cpu)")
+    parser.add_argument("--no-compile", action="store_true", help="policy: eager only (torch.compile takes ~20 s)")
     parser.set_defaults(handler=_handler)

@@ -47,6 +47,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         raise CliError("say which tasks: --task NAME (repeatable) or --all", exit_code=2)
     if args.episodes < 1:
         raise CliError("--episodes must be at least 1", exit_code=2)
+    if args.camera_size < 0:
+        raise CliError("--camera-size must be >= 0 (0 = camera_ingest's default)", exit_code=2)
     if not args.time_limit > 0:
         raise CliError("--time-limit must be positive", exit_code=2)
     tasks = _all_tasks() if args.all else args.task
@@ -56,7 +58,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         raise CliError(f"{out} is not empty: collect into a new directory, bags are never overwritten", exit_code=2)
     out.mkdir(parents=True, exist_ok=True)
     options = GraphOptions(profile="sim", timing_mode="lockstep", record=True, bag_dir=str(out.resolve()),
-                           expert_policy=True, action_space=args.action_space, scene_variant=args.variant)
+                           expert_policy=True, action_space=args.action_space, scene_variant=args.variant,
+                           camera_size=args.camera_size)
     graph = build_graph(options)
 
     from tqdm import tqdm
@@ -150,6 +153,9 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--action-space", default=DEFAULT_ACTION_SPACE, choices=sorted(ACTION_SPACES))
     parser.add_argument("--time-limit", type=float, default=30.0,
                         help="sim seconds per task before an episode counts as failed (default 30)")
+    parser.add_argument("--camera-size", type=int, default=0, metavar="PX",
+                        help="side of the square frames recorded (camera_ingest's output; 0 = its default, 224; "
+                             "the sim renders 128)")
     parser.add_argument("--out", required=True, help="new directory for the bags and collect.json")
     parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
     parser.set_defaults(handler=_handler)

@@ -92,10 +92,8 @@ def _probe(args: argparse.Namespace) -> CommandResult:
                          f"{result.val_windows} held-out windows")
 
 
-def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    train = subparsers.add_parser("train", parents=[common], help="train Farsighted-LAM on a dataset",
-                                  description="Training. `train lam`: the Farsighted Latent Action Model.")
-    models = train.add_subparsers(dest="train_model", metavar="MODEL", required=True)
+def add_train_parser(models: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    """`ssm-vla train lam` (the `train` group lives in train_commands)."""
     lam = models.add_parser(
         "lam", parents=[common], help="train the Farsighted-LAM (single process or under torchrun)",
         description="Train a Farsighted-LAM: progress bar, periodic validation, checkpoints in OUT/checkpoints "
@@ -106,16 +104,24 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                      help="override one field, e.g. lam.future=1, lam.optim.lr=3e-4, train.val_every=50 (repeatable)")
     lam.add_argument("--ablation", action="append", metavar="NAME",
                      help="the paper's ablations: one_frame (N=1), no_depth (repeatable)")
-    lam.add_argument("--data", required=True, help="dataset directory (ssm-vla dataset build)")
-    lam.add_argument("--out", required=True, help="run directory (new, or an existing run with --resume)")
-    lam.add_argument("--steps", type=int, help="total optimiser steps (lam.optim.total_steps; the schedule follows)")
-    lam.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    lam.add_argument("--until", type=int, metavar="STEP",
-                     help="stop after STEP (a checkpoint is written); continue later with --resume")
-    lam.add_argument("--device", help="cpu, cuda, cuda:0 (default: cuda when available)")
-    lam.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_run_arguments(lam)
     lam.set_defaults(handler=_train)
 
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The arguments every `train <model>` shares."""
+    parser.add_argument("--data", required=True, help="dataset directory (ssm-vla dataset build)")
+    parser.add_argument("--out", required=True, help="run directory (new, or an existing run with --resume)")
+    parser.add_argument("--steps", type=int, help="total optimiser steps (<model>.optim.total_steps; the schedule "
+                                                  "follows)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    parser.add_argument("--until", type=int, metavar="STEP",
+                        help="stop after STEP (a checkpoint is written); continue later with --resume")
+    parser.add_argument("--device", help="cpu, cuda, cuda:0 (default: cuda when available)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     parser = subparsers.add_parser("lam", parents=[common], help="look at a trained Farsighted-LAM, export its tokens",
                                    description="Checks of a trained LAM: the reconstruction figure, token export.")
     commands = parser.add_subparsers(dest="lam_command", metavar="ACTION", required=True)

@@ -15,11 +15,13 @@ from ssm_vla_policy.cli import (
     lam_commands,
     pending,
     sim_commands,
+    train_commands,
+    vla_commands,
 )
 from ssm_vla_policy.cli.output import CliError, CommandResult, json_stdout, write_json
 
-_MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, lam_commands,
-            pending)
+_MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, train_commands,
+            lam_commands, vla_commands, pending)
 
 
 def build_parser() -> argparse.ArgumentParser:

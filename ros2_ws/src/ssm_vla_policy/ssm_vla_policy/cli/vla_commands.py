@@ -1,0 +1,119 @@
+"""`ssm-vla train vla` and `ssm-vla vla visualize`: SSM-VLA training and its figure.
+
+Thin: the logic is in ssm_vla.vla (ROS-free). Refusals of the input (a missing or mismatched F-LAM, a dataset
+without depth, an instruction too long for the text encoder, a bad config) exit 2; a run that stops (NaN) exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from ssm_vla_policy.cli.lam_commands import add_run_arguments
+from ssm_vla_policy.cli.output import CliError, CommandResult
+
+
+def _input_errors():
+    from ssm_vla.data.dataset import DatasetError
+    from ssm_vla.encoders import EncoderError
+    from ssm_vla.vla.config import VlaConfigError
+    from ssm_vla.vla.data import VlaDataError
+    from ssm_vla.vla.spec import DeploymentMismatchError
+
+    return (VlaConfigError, VlaDataError, DeploymentMismatchError, DatasetError, EncoderError)
+
+
+def _errors():
+    from safetensors import SafetensorError
+    from ssm_vla.lam.config import LamError
+    from ssm_vla.vla.config import VlaError
+
+    return (VlaError, LamError, SafetensorError)
+
+
+def _train(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.vla.train import finite_figures, resolve_run_config, train_vla
+
+    try:
+        if args.config is None and not args.resume:
+            raise CliError("--config is needed (a preset: tiny, paper, baseline_act; or a YAML file) unless --resume",
+                           exit_code=2)
+        vla = train = None
+        if args.config is not None:
+            vla, train = resolve_run_config(args.config, args.set or (), args.ablation or (), args.steps)
+        elif args.set or args.ablation or args.steps:
+            raise CliError("--set, --ablation and --steps need --config (with --resume: the same config as the run)",
+                           exit_code=2)
+        result = train_vla(vla, train, args.data, args.out, lam=args.lam, resume=args.resume, until=args.until,
+                           progress=not args.no_progress, device=args.device)
+    except _input_errors() as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    except _errors() as exc:
+        raise CliError(str(exc)) from None
+    if int(os.environ.get("RANK", "0")) != 0:
+        return CommandResult(None)  # torchrun: rank 0 reports for the run
+    figures = finite_figures(result.figures)
+    data = {"ok": True, "run": str(result.run_dir), "checkpoint": str(result.checkpoint),
+            "curves": str(result.run_dir / "curves.png"), "metrics": str(result.run_dir / "metrics.jsonl"), **figures}
+
+    def f(key: str) -> str:
+        value = figures.get(key)
+        return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+    text = (f"trained {f('steps')}/{f('total_steps')} steps -> {result.checkpoint}\n"
+            f"  loss {f('loss_first')} -> {f('loss_last')}; val action MSE {f('val_action_mse')} (mean-chunk baseline "
+            f"{f('val_action_mse_mean_baseline')}); latent accuracy {f('val_latent_accuracy')} (majority "
+            f"{f('val_latent_accuracy_majority_baseline')}); next-frame PSNR {f('val_psnr_next_rgb')} dB (copy "
+            f"{f('val_psnr_next_rgb_copy_baseline')} dB); depth AbsRel {f('val_next_depth_absrel')}; "
+            f"{f('samples_per_s')} samples/s\n  curves: {result.run_dir / 'curves.png'}")
+    return CommandResult(data, text)
+
+
+def _visualize(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.vla.visualize import visualize
+
+    try:
+        out = visualize(args.ckpt, args.data, args.out, window=args.window, split=args.split, lam=args.lam)
+    except _input_errors() as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    except _errors() as exc:
+        raise CliError(str(exc)) from None
+    return CommandResult({"ok": True, **out.mapping()}, f"wrote {out.path} (episode {out.episode}, step {out.t})")
+
+
+def add_train_parser(models: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    vla = models.add_parser(
+        "vla", parents=[common], help="train SSM-VLA (or the ACT baseline) on a dataset with an F-LAM's tokens",
+        description="Train an SSM-VLA policy: the F-LAM's tokens of the dataset are exported on the way in (or "
+                    "reused), the frozen features cached; progress bar, validation against the baselines, "
+                    "checkpoints in OUT/checkpoints (OUT/last = the last good one), OUT/metrics.jsonl and "
+                    "OUT/curves.png. The same command under `torchrun --nproc_per_node=K` trains data parallel.")
+    vla.add_argument("--config", help="preset (tiny, paper, baseline_act) or a YAML file {preset, vla: {...}, "
+                                      "train: {...}}")
+    vla.add_argument("--lam", help="F-LAM run directory whose tokens the latent plan predicts (needed unless the "
+                                   "config has no latent stage: no_lam, baseline_act)")
+    vla.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                     help="override one field, e.g. vla.trunk.layers=4, vla.optim.lr=3e-4, train.val_every=50")
+    vla.add_argument("--ablation", action="append", metavar="NAME",
+                     help="the paper's ablations: no_lam, lam_one_frame, causal, no_depth (repeatable)")
+    add_run_arguments(vla)
+    vla.set_defaults(handler=_train)
+
+
+def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    parser = subparsers.add_parser("vla", parents=[common], help="look at a trained SSM-VLA",
+                                   description="Checks of a trained SSM-VLA policy.")
+    commands = parser.add_subparsers(dest="vla_command", metavar="ACTION", required=True)
+    vis = commands.add_parser(
+        "visualize", parents=[common], help="the paper's latent figure, the VisualCoT frame and the chunk",
+        description="For one validation window: the current frame, the ground-truth future keyframes, their F-LAM "
+                    "decodes from the ground-truth tokens and from the VLA's predicted tokens and the difference; "
+                    "the VisualCoT frame (RGB and depth) beside the real one; the predicted chunk against the "
+                    "executed actions.")
+    vis.add_argument("--ckpt", required=True, help="VLA run directory or checkpoint directory")
+    vis.add_argument("--data", required=True, help="dataset directory")
+    vis.add_argument("--out", required=True, help="FILE.png")
+    vis.add_argument("--lam", help="F-LAM run for the decodes (default: the one the checkpoint was trained with)")
+    vis.add_argument("--window", type=int, default=0, help="which window of the split (its index; default 0)")
+    vis.add_argument("--split", default="val", choices=["val", "train"])
+    vis.set_defaults(handler=_visualize)

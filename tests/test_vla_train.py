@@ -1,0 +1,344 @@
+"""Training SSM-VLA: runs, figures, bit-exact resume, NaN stops, refusals by name, the Policy API, the figure."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+import torch
+from cli_helpers import single_json_object, ssm_vla
+from conftest import VENV_BIN
+from lam_helpers import frozen_parts, single_thread
+from safetensors.numpy import load_file as load_numpy
+from safetensors.numpy import save_file as save_numpy
+from safetensors.torch import load_file
+from ssm_vla.data.dataset import DatasetConfig, build_dataset, find_bags
+from ssm_vla.lam.train import resolve_run_config as lam_run_config
+from ssm_vla.lam.train import train_lam
+from ssm_vla.vla import (
+    DeploymentMismatchError,
+    Frame,
+    Policy,
+    PolicyInputError,
+    VlaCheckpointError,
+    VlaTrainingError,
+    load_vla,
+)
+from ssm_vla.vla.checkpoint import VlaRunError
+from ssm_vla.vla.data import VlaDataError
+from ssm_vla.vla.train import resolve_run_config, train_vla
+from ssm_vla.vla.visualize import visualize
+from synthetic_bags import Recipe, write_episode
+from vla_helpers import SMALL_HEADS, SMALL_TRUNK, SMALL_VISION, vla_encoders
+
+pytestmark = pytest.mark.usefixtures(single_thread.__name__)
+
+FIGURES = ["loss_first", "loss_last", "val_action_mse", "val_action_mse_mean_baseline", "val_latent_accuracy",
+           "val_latent_accuracy_majority_baseline", "val_psnr_next_rgb", "val_psnr_next_rgb_copy_baseline",
+           "val_next_depth_absrel", "params_trainable", "samples_per_s", "steps", "wall_s"]
+SMALL = ["vla.optim.batch_size=4", "train.val_every=10", "train.checkpoint_every=10", "train.val_batches=2",
+         "train.keep_checkpoints=0"]
+SHRINK = [f"vla.trunk.{k}={v}" for k, v in SMALL_TRUNK.items()] + [
+    f"vla.action.{k}={v}" for k, v in SMALL_HEADS.items()] + [f"vla.vision.{k}={v}" for k, v in SMALL_VISION.items()]
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("vladata")
+    for i in range(4):
+        write_episode(root / "bags" / f"ep{i}", Recipe(seed=i, size=(64, 64)))
+    build_dataset(find_bags(root / "bags"), root / "ds", DatasetConfig(val_fraction=0.25), progress=False)
+    return root / "ds"
+
+
+@pytest.fixture(scope="module")
+def lam(data, tmp_path_factory):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        config, train = lam_run_config("tiny", ["lam.optim.batch_size=4", "train.val_every=10",
+                                                "train.checkpoint_every=10", "train.val_batches=1"], steps=4)
+        return train_lam(config, train, data, tmp_path_factory.mktemp("lam") / "run", progress=False,
+                         frozen=frozen_parts()).run_dir
+    finally:
+        torch.set_num_threads(threads)
+
+
+def run(data, out, lam=None, steps=20, sets=(), preset="tiny", ablations=(), lpips=None, **kwargs):
+    shrink = SHRINK if preset != "baseline_act" else SHRINK[:len(SMALL_TRUNK) + len(SMALL_HEADS)]
+    vla, train = resolve_run_config(preset, [*SMALL, *shrink, *sets], ablations, steps=steps)
+    threads = torch.get_num_threads()
+    try:
+        return train_vla(vla, train, data, out, lam=lam, progress=False, lpips=lpips or frozen_parts()[1],
+                         encoders=vla_encoders(), **kwargs)
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def trained(data, lam, tmp_path_factory):
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return run(data, tmp_path_factory.mktemp("vla") / "straight", lam)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def train_losses(run_dir):
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return {r["step"]: r["loss"] for r in records if r["split"] == "train"}
+
+
+def test_a_short_run_writes_checkpoints_curves_metrics_and_what_deployment_must_match(trained):
+    run_dir = trained.run_dir
+    assert os.readlink(run_dir / "last") == "checkpoints/step_0000020"
+    assert (run_dir / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(train_losses(run_dir)) == list(range(1, 21))
+    config = json.loads((run_dir / "last" / "config.json").read_text())
+    assert set(config) == {"vla", "train", "deployment"}
+    spec = config["deployment"]
+    assert spec["cameras"] == ["scene", "wrist"] and spec["camera_size"] == {"scene": [64, 64], "wrist": [64, 64]}
+    assert (spec["action_space"], spec["horizon"], spec["history"], spec["control_period_s"]) == ("ee_delta@1", 10, 2, 0.1)
+    assert len(spec["image_encoder_sha256"]) == 64 and spec["lam"]["codebook_id"].startswith("lam-")
+    assert len(spec["normalization"]["action_mean"]) == 7
+
+
+def test_the_figures_are_all_reported_and_finite(trained):
+    figures = trained.figures
+    assert set(FIGURES) <= set(figures)
+    assert all(math.isfinite(figures[k]) for k in FIGURES)
+    assert figures["steps"] == 20 and figures["kind"] == "ssm_vla" and figures["attention"] == "synergistic"
+    assert 0.0 <= figures["val_latent_accuracy_majority_baseline"] <= 1.0
+
+
+def test_resuming_is_bit_identical_to_a_straight_run(data, lam, trained, tmp_path):
+    out = tmp_path / "resumed"
+    run(data, out, lam, until=10)
+    assert os.readlink(out / "last") == "checkpoints/step_0000010"
+    run(data, out, lam, resume=True)
+    straight, resumed = train_losses(trained.run_dir), train_losses(out)
+    assert resumed == straight
+    for name in ("model.safetensors", "optimizer.safetensors"):
+        a = load_file(str(trained.run_dir / "checkpoints/step_0000020" / name))
+        b = load_file(str(out / "checkpoints/step_0000020" / name))
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name
+
+
+class NanAfter(torch.nn.Module):
+    """LPIPS that turns NaN from its `after`-th training call on (one call per step)."""
+
+    def __init__(self, lpips, after):
+        super().__init__()
+        self.lpips, self.after, self.calls = lpips, after, 0
+
+    def forward(self, a, b):
+        self.calls += 1
+        out = self.lpips(a, b)
+        return out * float("nan") if self.calls >= self.after else out
+
+
+def test_nan_in_a_batch_stops_training_before_a_checkpoint_is_written(data, lam, tmp_path):
+    out = tmp_path / "nan"
+    sets = ["train.checkpoint_every=5", "train.val_every=100"]
+    with pytest.raises(VlaTrainingError, match=r"step 8: non-finite VLA loss term\(s\): lpips"):
+        run(data, out, lam, sets=sets, lpips=NanAfter(frozen_parts()[1], 8))
+    assert os.readlink(out / "last") == "checkpoints/step_0000005"
+    assert not (out / "checkpoints" / "step_0000008").exists()
+
+
+def test_a_checkpoint_of_another_architecture_is_refused_naming_the_field(trained, tmp_path):
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(trained.checkpoint, ckpt)
+    config = json.loads((ckpt / "config.json").read_text())
+    config["vla"]["trunk"]["layers"] = 3
+    (ckpt / "config.json").write_text(json.dumps(config))
+    with pytest.raises(VlaCheckpointError, match="state dict does not fit the model: missing keys"):
+        load_vla(ckpt)
+    from ssm_vla.vla import VlaModel, vla_config_from_mapping
+
+    saved = vla_config_from_mapping(json.loads((trained.checkpoint / "config.json").read_text())["vla"])
+    model, spec, _ = load_vla(trained.run_dir)
+    other = VlaModel(vla_config_from_mapping({**config["vla"]}), spec.normalization)
+    with pytest.raises(VlaCheckpointError, match="trunk.layers: checkpoint 2, requested 3"):
+        other.load_checkpoint_state(model.state_dict(), saved_config=saved)
+
+
+def test_a_deployment_that_does_not_fit_the_checkpoint_is_refused_naming_each_field(trained):
+    with pytest.raises(DeploymentMismatchError, match=r"camera_size: checkpoint .*\(64, 64\).* expected .*\(128, 128\)"):
+        Policy.load(trained.run_dir, expected={"camera_size": {"scene": [128, 128], "wrist": [128, 128]}},
+                    image_encoder=vla_encoders()[0], language_encoder=vla_encoders()[1])
+    with pytest.raises(DeploymentMismatchError, match="horizon: checkpoint 10, expected 20.*action_space"):
+        Policy.load(trained.run_dir, expected={"horizon": 20, "action_space": "joint_absolute@1"},
+                    image_encoder=vla_encoders()[0], language_encoder=vla_encoders()[1])
+
+
+def test_an_image_encoder_with_other_weights_is_refused(trained):
+    from ssm_vla.encoders import build_image_encoder
+
+    other = build_image_encoder("efficientnet_lite0")
+    with torch.no_grad():
+        next(other.parameters()).add_(1.0)
+    with pytest.raises(DeploymentMismatchError, match="image_encoder_sha256"):
+        Policy.load(trained.run_dir, image_encoder=other, language_encoder=vla_encoders()[1])
+
+
+def frame(stamp: int, size: int = 64, seed: int = 0) -> Frame:
+    rng = np.random.default_rng(seed + stamp)
+    return Frame(stamp, {c: rng.integers(0, 256, (size, size, 3), dtype=np.uint8) for c in ("scene", "wrist")},
+                 rng.normal(0, 0.1, 7))
+
+
+def loaded(run_dir) -> Policy:
+    image, language = vla_encoders()
+    return Policy.load(run_dir, image_encoder=image, language_encoder=language)
+
+
+def test_the_policy_gives_a_denormalised_chunk_plan_frame_and_timings(trained):
+    policy = loaded(trained.run_dir)
+    result = policy.infer([frame(0), frame(1)], "lift the blue block", predict_frame=True)
+    assert result.actions.shape == (10, 7) and np.all(np.isfinite(result.actions))
+    assert result.action_space == "ee_delta@1" and result.stamp_ns == 1
+    assert result.tokens.shape == (3, 4) and np.all((result.token_probs > 0) & (result.token_probs <= 1))
+    assert result.frame_rgb.shape == (32, 32, 3) and result.frame_rgb.dtype == np.uint8
+    assert result.frame_depth.shape == (32, 32) and np.all(result.frame_depth > 0)
+    assert {"encode", "trunk", "head", "total"} <= set(result.timings_ms)
+    mean = np.asarray(policy.spec.normalization.action_mean)
+    std = np.asarray(policy.spec.normalization.action_std)
+    noise = torch.zeros(1, 10, 7)
+    again = policy.infer([frame(0), frame(1)], "lift the blue block", noise=noise).actions
+    # the same normalised chunk de-normalised by the dataset's statistics: columns live on their own scales
+    assert np.all(np.abs(again - mean) < 50 * np.maximum(std, 1e-6) + 1e-6)
+
+
+def test_each_frame_is_encoded_once(trained):
+    policy = loaded(trained.run_dir)
+    frames = [frame(i) for i in range(4)]
+    policy.infer(frames[:1], "lift the blue block")
+    assert policy.encoded_frames == 2  # one per camera; the missing history repeats it
+    policy.infer(frames[:2], "lift the blue block")
+    policy.infer(frames[1:3], "lift the blue block")
+    assert policy.encoded_frames == 6
+    policy.reset()
+    policy.infer(frames[2:4], "lift the blue block")
+    assert policy.encoded_frames == 10  # reset forgets: both frames encoded again
+
+
+def test_the_policy_refuses_observations_it_cannot_act_on(trained):
+    policy = loaded(trained.run_dir)
+    bad = frame(0)
+    with pytest.raises(PolicyInputError, match="no image of camera 'wrist'"):
+        policy.infer([Frame(0, {"scene": bad.rgb["scene"]}, bad.proprio)], "lift")
+    with pytest.raises(PolicyInputError, match="camera 'scene': image is 32x32, the policy was trained on 64x64"):
+        policy.infer([frame(0, size=32)], "lift")
+    with pytest.raises(PolicyInputError, match="proprio has NaN"):
+        policy.infer([Frame(0, bad.rgb, np.full(7, np.nan))], "lift")
+    with pytest.raises(PolicyInputError, match="no instruction"):
+        policy.infer([bad], "  ")
+    with pytest.raises(PolicyInputError, match="tokens"):
+        policy.infer([bad], "lift " * 400)
+
+
+def test_lam_tokens_are_exported_once_per_lam_checkpoint_and_reused(trained, data):
+    exports = list((data / "lam_tokens").glob("*.safetensors"))
+    assert len(exports) == 1 and exports[0].with_suffix(".json").exists()
+    assert json.loads((trained.run_dir / "last" / "config.json").read_text())["deployment"]["lam"]["tokens"] == str(exports[0])
+
+
+def test_the_act_baseline_trains_on_the_same_data_and_loads_as_a_policy(data, tmp_path):
+    result = run(data, tmp_path / "act", steps=4, preset="baseline_act")
+    assert result.figures["val_latent_accuracy"] is None and math.isfinite(result.figures["val_action_mse"])
+    policy = loaded(result.run_dir)
+    assert policy.infer([frame(0)], "lift the blue block").tokens is None
+
+
+def test_a_lam_of_another_frame_count_is_refused_before_anything_is_written(data, lam, tmp_path):
+    with pytest.raises(VlaDataError, match="the LAM's future is 3 but vla.latent.future is 1.*N = 1"):
+        run(data, tmp_path / "one", lam, ablations=["lam_one_frame"])
+    assert not (tmp_path / "one").exists()
+
+
+def test_a_missing_lam_run_is_refused_naming_it(data, tmp_path):
+    with pytest.raises(VlaDataError, match="--lam .*nowhere.*no such run"):
+        run(data, tmp_path / "x", tmp_path / "nowhere")
+    with pytest.raises(Exception, match="--lam"):
+        run(data, tmp_path / "y", None)
+
+
+def copy_dataset(data, out):
+    shutil.copytree(data, out, ignore=shutil.ignore_patterns("features", "lam_tokens"))
+    return out
+
+
+def test_a_dataset_without_depth_is_refused_when_depth_is_supervised(data, lam, tmp_path):
+    ds = copy_dataset(data, tmp_path / "nodepth")
+    for file in (ds / "episodes").glob("*.safetensors"):
+        arrays = load_numpy(str(file))
+        arrays = {k: (np.zeros_like(v) if k.startswith("depth_mm.") else v) for k, v in arrays.items()}
+        save_numpy(arrays, str(file))
+    with pytest.raises(VlaDataError, match="episode_00000.safetensors: no depth for camera 'scene'.*no_depth"):
+        run(ds, tmp_path / "run", lam)
+    assert not (tmp_path / "run").exists()
+
+
+def test_an_instruction_longer_than_the_text_encoder_takes_is_refused(data, lam, tmp_path):
+    ds = copy_dataset(data, tmp_path / "long")
+    index = json.loads((ds / "dataset.json").read_text())
+    index["episodes"][1]["instructions"][0][1] = "lift the blue block " * 80
+    (ds / "dataset.json").write_text(json.dumps(index))
+    with pytest.raises(VlaDataError, match=r"dataset.json: the instruction .* has \d+ tokens.*at most 256"):
+        run(ds, tmp_path / "run", lam)
+    assert not (tmp_path / "run").exists()
+
+
+def test_visualize_draws_the_latent_figure_the_frame_and_the_chunk(trained, data, lam, tmp_path):
+    figure = visualize(trained.run_dir, data, tmp_path / "vla.png", lam=lam,
+                       frozen=(*vla_encoders(), frozen_parts()[1]))
+    assert figure.path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert figure.latent_accuracy is not None and math.isfinite(figure.action_mse)
+    with pytest.raises(VlaRunError, match="PNG"):
+        visualize(trained.run_dir, data, tmp_path / "vla.jpg", lam=lam)
+
+
+def test_an_existing_run_is_not_overwritten_without_resume(data, lam, trained):
+    with pytest.raises(VlaRunError, match="pass --resume"):
+        run(data, trained.run_dir, lam)
+
+
+def test_train_vla_on_the_command_line_prints_one_json_object(data, lam, tmp_path):
+    out = tmp_path / "cli"
+    args = ["train", "vla", "--config", "tiny", "--data", str(data), "--lam", str(lam), "--out", str(out),
+            "--steps", "2", *[a for s in [*SMALL, *SHRINK] for a in ("--set", s)], "--set", "train.threads=1", "--json"]
+    result = single_json_object(ssm_vla(*args, timeout=300).stdout)
+    assert result["ok"] is True and set(FIGURES) <= set(result) and result["steps"] == 2
+    bad = ssm_vla(*args[:-1], "--ablation", "lam_one_frame", timeout=300)  # --out exists too: the LAM check is first
+    assert bad.returncode != 0
+
+
+def test_bad_input_on_the_command_line_is_one_line_and_exit_2(data, tmp_path):
+    out = tmp_path / "bad"
+    done = ssm_vla("train", "vla", "--config", "tiny", "--data", str(data), "--lam", str(tmp_path / "nolam"),
+                   "--out", str(out), "--steps", "2", "--set", "train.threads=1", timeout=300)
+    assert done.returncode == 2
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("ssm-vla train: error: --lam") and "nolam" in last
+    assert not out.exists()
+
+
+def test_torchrun_two_processes_train_data_parallel_on_cpu(data, lam, tmp_path):
+    """Smoke test of DDP (gloo, 2 CPU processes, 2 steps), after the single-process tests built the caches."""
+    out = tmp_path / "ddp"
+    done = subprocess.run(
+        [str(VENV_BIN / "torchrun"), "--nproc_per_node=2", "--no-python", str(VENV_BIN / "ssm-vla"), "train", "vla",
+         "--config", "tiny", "--data", str(data), "--lam", str(lam), "--out", str(out), "--steps", "2",
+         "--no-progress", *[a for s in [*SMALL, *SHRINK] for a in ("--set", s)], "--json"],
+        check=False, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = single_json_object(done.stdout)  # rank 1 prints nothing
+    assert result["world_size"] == 2 and result["steps"] == 2
+    assert os.readlink(out / "last") == "checkpoints/step_0000002"
