@@ -54,6 +54,14 @@ def test_policy_options_become_policy_parameters():
         "checkpoint": "/ckpt", "device": "cuda:0", "instruction": "put the pink ball into the box"}
 
 
+def test_camera_size_sets_the_frames_camera_ingest_publishes():
+    assert build_graph(GraphOptions(camera_size=128)).node("camera_ingest").parameters == {
+        "use_sim_time": True, "output_width": 128, "output_height": 128}
+    assert "output_width" not in build_graph(GraphOptions()).node("camera_ingest").parameters
+    with pytest.raises(ValueError, match="camera_size must be >= 0"):
+        build_graph(GraphOptions(camera_size=-1))
+
+
 def test_unknown_profile_is_refused_with_the_choices():
     with pytest.raises(ValueError, match="sim, robot"):
         build_graph(GraphOptions(profile="mars"))
@@ -176,3 +184,12 @@ def test_launch_file_refuses_a_malformed_boolean(launch_stubs):
     context["record"] = "yes please"
     with pytest.raises(ValueError, match="record must be true or false"):
         description[-1].kwargs["function"](context)
+
+
+def test_launch_file_passes_an_integer_option_as_an_integer(launch_stubs):
+    description = runpy.run_path(str(LAUNCH_FILE))["generate_launch_description"]()
+    context = {a.args[0]: a.kwargs["default_value"] for a in description[:-1]}
+    context["camera_size"] = "128"
+    nodes = description[-1].kwargs["function"](context)
+    ingest = next(n for n in nodes if n.kwargs["name"] == "camera_ingest")
+    assert ingest.kwargs["parameters"][0]["output_width"] == 128

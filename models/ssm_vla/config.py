@@ -54,6 +54,20 @@ def to_mapping(obj: Any) -> dict[str, Any]:
     return _plain(dataclasses.asdict(obj))
 
 
+def dotted_get(obj: Any, dotted: str) -> Any:
+    """obj.a.b.c for "a.b.c"."""
+    value: Any = obj
+    for part in dotted.split("."):
+        value = getattr(value, part)
+    return value
+
+
+def field_mismatches(saved: Any, requested: Any, fields: typing.Iterable[str]) -> list[str]:
+    """'field: checkpoint X, requested Y' for every dotted field on which two configs differ."""
+    return [f"{name}: checkpoint {dotted_get(saved, name)!r}, requested {dotted_get(requested, name)!r}"
+            for name in fields if dotted_get(saved, name) != dotted_get(requested, name)]
+
+
 def _plain(value: Any) -> Any:
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items()}

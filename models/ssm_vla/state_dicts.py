@@ -19,3 +19,14 @@ def state_dict_problems(own: Mapping, state: Mapping) -> list[str]:
     if shapes:
         problems.append(f"shape mismatches ({len(shapes)}), the file is for another config: {'; '.join(shapes)}")
     return problems
+
+
+def load_checked(model, state: Mapping, mismatches: list[str], error: type[Exception], where: str) -> None:
+    """Load `state` into `model` strictly, after refusing (one `error` naming all of them) config `mismatches`
+    ('field: checkpoint X, requested Y') and missing, unexpected or mis-shaped keys."""
+    if mismatches:
+        raise error(f"{where}: the checkpoint's config does not match the requested model: " + "; ".join(mismatches))
+    problems = state_dict_problems(model.state_dict(), state)
+    if problems:
+        raise error(f"{where}: state dict does not fit the model: " + "; ".join(problems))
+    model.load_state_dict(dict(state), strict=True)

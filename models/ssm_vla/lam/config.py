@@ -20,7 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ssm_vla.config import ConfigError, from_mapping, to_mapping
+from ssm_vla.config import ConfigError, field_mismatches, from_mapping, to_mapping
 from ssm_vla.encoders.spec import FrozenEncoderConfig
 from ssm_vla.training.optim import OptimConfig, optim_problems
 from ssm_vla.training.run_config import merge
@@ -224,15 +224,7 @@ def lam_config_from_mapping(data: Mapping[str, Any], where: str = "LAM config") 
     return from_mapping(LamConfig, data, where=where)
 
 
-def _get(config: LamConfig, dotted: str) -> Any:
-    value: Any = config
-    for part in dotted.split("."):
-        value = getattr(value, part)
-    return value
-
-
 def architecture_mismatches(saved: LamConfig, requested: LamConfig) -> list[str]:
     """'field: checkpoint X, requested Y' for every architecture field on which two configs differ."""
-    return [f"{name}: checkpoint {_get(saved, name)!r}, requested {_get(requested, name)!r}"
-            for name in ARCHITECTURE_FIELDS if _get(saved, name) != _get(requested, name)]
+    return field_mismatches(saved, requested, ARCHITECTURE_FIELDS)
 

@@ -34,7 +34,7 @@ from ssm_vla.lam.config import (
     lam_config_from_mapping,
 )
 from ssm_vla.lam.quantizer import QuantizerOutput, VectorQuantizer
-from ssm_vla.state_dicts import state_dict_problems
+from ssm_vla.state_dicts import load_checked
 
 
 _RESIDUAL_EPS = 1e-3  # current pixels are clamped to [eps, 1 - eps] before the logit (|logit| <= 6.9)
@@ -273,6 +273,7 @@ class LatentActionModel(nn.Module):
         """Load `state` (a state dict) strictly. With saved_config (the checkpoint's LamConfig or its JSON
         mapping), first check that it describes this model; every mismatch is named in one LamCheckpointError.
         """
+        mismatches: list[str] = []
         if saved_config is not None:
             if not isinstance(saved_config, LamConfig):
                 try:
@@ -280,10 +281,4 @@ class LatentActionModel(nn.Module):
                 except ConfigError as exc:
                     raise LamCheckpointError(f"{where}: its config cannot be read: {exc}") from None
             mismatches = architecture_mismatches(saved_config, self.config)
-            if mismatches:
-                raise LamCheckpointError(f"{where}: the checkpoint's config does not match the requested model: "
-                                         + "; ".join(mismatches))
-        problems = state_dict_problems(self.state_dict(), state)
-        if problems:
-            raise LamCheckpointError(f"{where}: state dict does not fit the model: " + "; ".join(problems))
-        self.load_state_dict(dict(state), strict=True)
+        load_checked(self, state, mismatches, LamCheckpointError, where)

@@ -20,8 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from ssm_vla.action_space import ACTION_SPACES
-from ssm_vla.config import ConfigError, from_mapping, to_mapping
+from ssm_vla.config import ConfigError, field_mismatches, from_mapping, to_mapping
 from ssm_vla.encoders.spec import FrozenEncoderConfig
 from ssm_vla.training.optim import OptimConfig, optim_problems
 from ssm_vla.training.run_config import merge
@@ -114,7 +113,8 @@ class ActionConfig:
     # "flow": the paper's DiT flow-matching head; "regression": one linear row per query (the ACT baseline)
     head: str = "flow"
     head_d_model: int = 128
-    head_layers: int = 3
+    # 2 blocks: at batch 1 the head's cost is per-call overhead, paid 10 times a chunk (docs/BENCHMARKS.md)
+    head_layers: int = 2
     head_heads: int = 4
     denoise_steps: int = 10  # Euler steps at inference, through the head only
     # Flow time t ~ Beta(a, b) * 0.999 + 0.001, t = 1 pure noise (openpi's sampling, favouring noisy times)
@@ -134,7 +134,7 @@ class VlaLossConfig:
 
 
 def _vla_optim() -> OptimConfig:
-    return OptimConfig(lr=1e-3, weight_decay=1e-4, total_steps=3000, batch_size=32, grad_clip_norm=1.0)
+    return OptimConfig(lr=1e-3, weight_decay=1e-4, total_steps=2400, batch_size=32, grad_clip_norm=1.0)
 
 
 @dataclass(frozen=True)
@@ -309,19 +309,6 @@ def vla_config_from_mapping(data: Mapping[str, Any], where: str = "VLA config") 
         raise VlaConfigError(str(exc)) from None
 
 
-def config_value(config: Any, dotted: str) -> Any:
-    value: Any = config
-    for part in dotted.split("."):
-        value = getattr(value, part)
-    return value
-
-
 def architecture_mismatches(saved: VlaConfig, requested: VlaConfig) -> list[str]:
     """'field: checkpoint X, requested Y' for every architecture field on which two configs differ."""
-    return [f"{name}: checkpoint {config_value(saved, name)!r}, requested {config_value(requested, name)!r}"
-            for name in ARCHITECTURE_FIELDS if config_value(saved, name) != config_value(requested, name)]
-
-
-def check_action_space(name: str) -> None:
-    if name not in ACTION_SPACES:
-        raise VlaConfigError(f"unknown action space {name!r}; known: {', '.join(ACTION_SPACES)}")
+    return field_mismatches(saved, requested, ARCHITECTURE_FIELDS)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -195,7 +196,7 @@ def ensure_lam_tokens(lam_run: str | Path, dataset, progress: bool = True, froze
     key = lam_checkpoint_key(checkpoint)
     out = Path(dataset.root) / TOKENS_DIR / f"{key}.safetensors"
     if not (out.exists() and out.with_suffix(".json").exists()):
-        tmp = out.with_name(f".tmp-{out.name}")
+        tmp = out.with_name(f".tmp-{os.getpid()}-{out.name}")  # two runs exporting at once never share a file
         try:
             export_tokens(checkpoint.path, dataset.root, tmp, progress=progress, frozen=frozen)
         except LamRunError as exc:

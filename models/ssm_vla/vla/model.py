@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ssm_vla.state_dicts import state_dict_problems
+from ssm_vla.state_dicts import load_checked
 from ssm_vla.vla.config import VlaConfig, VlaError, architecture_mismatches
 from ssm_vla.vla.flow import euler_sample, time_embedding
 from ssm_vla.vla.mask import TokenLayout, attention_mask
@@ -186,12 +186,17 @@ class FrameDecoder(nn.Module):
 
 
 class AdaLNBlock(nn.Module):
-    """A DiT block: self-attention and MLP, each modulated (shift, scale) and gated by the conditioning vector."""
+    """A DiT block: self-attention and MLP, each modulated (shift, scale) and gated by the conditioning vector.
+
+    Attention is one fused qkv projection and scaled_dot_product_attention: the head runs 10 times per chunk at
+    batch 1, where nn.MultiheadAttention's per-call overhead is most of the cost."""
 
     def __init__(self, d: int, heads: int) -> None:
         super().__init__()
+        self.heads = heads
         self.norm1 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
-        self.attn = nn.MultiheadAttention(d, heads, batch_first=True)
+        self.qkv = nn.Linear(d, 3 * d)
+        self.proj = nn.Linear(d, d)
         self.norm2 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
         self.mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(approximate="tanh"), nn.Linear(4 * d, d))
         self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(d, 6 * d))
@@ -200,8 +205,11 @@ class AdaLNBlock(nn.Module):
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(cond)[:, None].chunk(6, dim=-1)
+        b, n, d = x.shape
         h = self.norm1(x) * (1 + scale1) + shift1
-        x = x + gate1 * self.attn(h, h, h, need_weights=False)[0]
+        q, k, v = self.qkv(h).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        attended = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(b, n, d)
+        x = x + gate1 * self.proj(attended)
         h = self.norm2(x) * (1 + scale2) + shift2
         return x + gate2 * self.mlp(h)
 
@@ -337,15 +345,8 @@ class VlaModel(nn.Module):
     def load_checkpoint_state(self, state: Mapping[str, torch.Tensor], saved_config: VlaConfig | None = None,
                               where: str = "checkpoint") -> None:
         """Load strictly; with saved_config, first check it describes this model (every mismatch named)."""
-        if saved_config is not None:
-            mismatches = architecture_mismatches(saved_config, self.config)
-            if mismatches:
-                raise VlaCheckpointError(f"{where}: the checkpoint's config does not match the requested model: "
-                                         + "; ".join(mismatches))
-        problems = state_dict_problems(self.state_dict(), state)
-        if problems:
-            raise VlaCheckpointError(f"{where}: state dict does not fit the model: " + "; ".join(problems))
-        self.load_state_dict(dict(state), strict=True)
+        mismatches = architecture_mismatches(saved_config, self.config) if saved_config is not None else []
+        load_checked(self, state, mismatches, VlaCheckpointError, where)
 
 
 def trainable_parameters(model: nn.Module) -> int:

@@ -7,9 +7,9 @@ the same `train lam` command trains data parallel; only rank 0 prints (its --jso
 from __future__ import annotations
 
 import argparse
-import os
 
 from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla_policy.cli.run_arguments import add_run_arguments, reporting_rank, resolved_configs, run_report
 
 
 def _errors():
@@ -20,37 +20,24 @@ def _errors():
     return (LamError, DatasetError, SafetensorError)
 
 
-def _rank() -> int:
-    return int(os.environ.get("RANK", "0"))
-
-
 def _train(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.lam.train import finite_figures, resolve_run_config, train_lam
 
     try:
-        if args.config is None and not args.resume:
-            raise CliError("--config is needed (a preset: tiny, paper; or a YAML file) unless --resume")
-        lam = train = None
-        if args.config is not None:
-            lam, train = resolve_run_config(args.config, args.set or (), args.ablation or (), args.steps)
-        elif args.set or args.ablation or args.steps:
-            raise CliError("--set, --ablation and --steps need --config (with --resume: the same config as the run)")
+        lam, train = resolved_configs(args, resolve_run_config, "tiny, paper")
         result = train_lam(lam, train, args.data, args.out, resume=args.resume, until=args.until,
                            progress=not args.no_progress, device=args.device)
     except _errors() as exc:
         raise CliError(str(exc)) from None
-    if _rank() != 0:
+    if not reporting_rank():
         return CommandResult(None)  # torchrun: rank 0 reports for the run
-    figures = finite_figures(result.figures)
-    data = {"ok": True, "run": str(result.run_dir), "checkpoint": str(result.checkpoint),
-            "curves": str(result.run_dir / "curves.png"), "metrics": str(result.run_dir / "metrics.jsonl"), **figures}
-    f = {k: (f"{v:.4g}" if isinstance(v, float) else str(v)) for k, v in figures.items()}
-    text = (f"trained {f['steps']}/{f['total_steps']} steps -> {result.checkpoint}\n"
-            f"  loss {f['loss_first']} -> {f['loss_last']}; val PSNR {f['val_psnr_rgb']} dB (copy baseline "
-            f"{f['val_psnr_rgb_copy_baseline']} dB); depth AbsRel {f['val_depth_absrel']}; perplexity "
-            f"{f['codebook_perplexity']}, codes used {f['codes_used']}/{f['codebook_size']}; action probe R^2 "
-            f"{f['action_probe_r2']} (translation {f.get('action_probe_r2_translation')}, gripper "
-            f"{f.get('action_probe_r2_gripper')}); {f['samples_per_s']} samples/s\n  curves: {result.run_dir / 'curves.png'}")
+    data, f = run_report(result, finite_figures(result.figures))
+    text = (f"trained {f('steps')}/{f('total_steps')} steps -> {result.checkpoint}\n"
+            f"  loss {f('loss_first')} -> {f('loss_last')}; val PSNR {f('val_psnr_rgb')} dB (copy baseline "
+            f"{f('val_psnr_rgb_copy_baseline')} dB); depth AbsRel {f('val_depth_absrel')}; perplexity "
+            f"{f('codebook_perplexity')}, codes used {f('codes_used')}/{f('codebook_size')}; action probe R^2 "
+            f"{f('action_probe_r2')} (translation {f('action_probe_r2_translation')}, gripper "
+            f"{f('action_probe_r2_gripper')}); {f('samples_per_s')} samples/s\n  curves: {result.run_dir / 'curves.png'}")
     return CommandResult(data, text)
 
 
@@ -106,19 +93,6 @@ def add_train_parser(models: argparse._SubParsersAction, common: argparse.Argume
                      help="the paper's ablations: one_frame (N=1), no_depth (repeatable)")
     add_run_arguments(lam)
     lam.set_defaults(handler=_train)
-
-
-def add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    """The arguments every `train <model>` shares."""
-    parser.add_argument("--data", required=True, help="dataset directory (ssm-vla dataset build)")
-    parser.add_argument("--out", required=True, help="run directory (new, or an existing run with --resume)")
-    parser.add_argument("--steps", type=int, help="total optimiser steps (<model>.optim.total_steps; the schedule "
-                                                  "follows)")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    parser.add_argument("--until", type=int, metavar="STEP",
-                        help="stop after STEP (a checkpoint is written); continue later with --resume")
-    parser.add_argument("--device", help="cpu, cuda, cuda:0 (default: cuda when available)")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:

@@ -7,10 +7,11 @@ without depth, an instruction too long for the text encoder, a bad config) exit 
 from __future__ import annotations
 
 import argparse
-import os
+import contextlib
+from collections.abc import Iterator
 
-from ssm_vla_policy.cli.lam_commands import add_run_arguments
 from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla_policy.cli.run_arguments import add_run_arguments, reporting_rank, resolved_configs, run_report
 
 
 def _input_errors():
@@ -23,43 +24,31 @@ def _input_errors():
     return (VlaConfigError, VlaDataError, DeploymentMismatchError, DatasetError, EncoderError)
 
 
-def _errors():
+@contextlib.contextmanager
+def _reported() -> Iterator[None]:
+    """Input refusals exit 2, other failures (a stopped run) 1, each as one line."""
     from safetensors import SafetensorError
     from ssm_vla.lam.config import LamError
     from ssm_vla.vla.config import VlaError
 
-    return (VlaError, LamError, SafetensorError)
+    try:
+        yield
+    except _input_errors() as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    except (VlaError, LamError, SafetensorError) as exc:
+        raise CliError(str(exc)) from None
 
 
 def _train(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.vla.train import finite_figures, resolve_run_config, train_vla
 
-    try:
-        if args.config is None and not args.resume:
-            raise CliError("--config is needed (a preset: tiny, paper, baseline_act; or a YAML file) unless --resume",
-                           exit_code=2)
-        vla = train = None
-        if args.config is not None:
-            vla, train = resolve_run_config(args.config, args.set or (), args.ablation or (), args.steps)
-        elif args.set or args.ablation or args.steps:
-            raise CliError("--set, --ablation and --steps need --config (with --resume: the same config as the run)",
-                           exit_code=2)
+    with _reported():
+        vla, train = resolved_configs(args, resolve_run_config, "tiny, paper, baseline_act", exit_code=2)
         result = train_vla(vla, train, args.data, args.out, lam=args.lam, resume=args.resume, until=args.until,
                            progress=not args.no_progress, device=args.device)
-    except _input_errors() as exc:
-        raise CliError(str(exc), exit_code=2) from None
-    except _errors() as exc:
-        raise CliError(str(exc)) from None
-    if int(os.environ.get("RANK", "0")) != 0:
+    if not reporting_rank():
         return CommandResult(None)  # torchrun: rank 0 reports for the run
-    figures = finite_figures(result.figures)
-    data = {"ok": True, "run": str(result.run_dir), "checkpoint": str(result.checkpoint),
-            "curves": str(result.run_dir / "curves.png"), "metrics": str(result.run_dir / "metrics.jsonl"), **figures}
-
-    def f(key: str) -> str:
-        value = figures.get(key)
-        return f"{value:.4g}" if isinstance(value, float) else str(value)
-
+    data, f = run_report(result, finite_figures(result.figures))
     text = (f"trained {f('steps')}/{f('total_steps')} steps -> {result.checkpoint}\n"
             f"  loss {f('loss_first')} -> {f('loss_last')}; val action MSE {f('val_action_mse')} (mean-chunk baseline "
             f"{f('val_action_mse_mean_baseline')}); latent accuracy {f('val_latent_accuracy')} (majority "
@@ -72,12 +61,8 @@ def _train(args: argparse.Namespace) -> CommandResult:
 def _visualize(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.vla.visualize import visualize
 
-    try:
+    with _reported():
         out = visualize(args.ckpt, args.data, args.out, window=args.window, split=args.split, lam=args.lam)
-    except _input_errors() as exc:
-        raise CliError(str(exc), exit_code=2) from None
-    except _errors() as exc:
-        raise CliError(str(exc)) from None
     return CommandResult({"ok": True, **out.mapping()}, f"wrote {out.path} (episode {out.episode}, step {out.t})")
 
 
