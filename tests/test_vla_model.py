@@ -193,3 +193,13 @@ def test_the_pseudo_depth_target_is_the_monocular_estimate_aligned_to_the_sparse
     del batch["next_depth_sparse"]
     with pytest.raises(VlaInputError, match="next_depth_sparse"):
         m(batch)
+
+
+def test_the_cross_attention_head_condition_trains_every_part():
+    m = module(small_config(overrides={"action": {"head_condition": "adaln+cross"}}))
+    step = m(synthetic_batch(m.config))
+    step.loss.backward()
+    assert [n for n, p in m.model.named_parameters() if p.grad is None] == []
+    assert any("cross_q" in n for n, _ in m.model.named_parameters())
+    with pytest.raises(VlaConfigError, match="action.head_condition must be"):
+        small_config(overrides={"action": {"head_condition": "film"}})

@@ -342,3 +342,14 @@ def test_torchrun_two_processes_train_data_parallel_on_cpu(data, lam, tmp_path):
     result = single_json_object(done.stdout)  # rank 1 prints nothing
     assert result["world_size"] == 2 and result["steps"] == 2
     assert os.readlink(out / "last") == "checkpoints/step_0000002"
+
+
+def test_validate_reports_the_training_figures_of_a_checkpoint_on_every_window(trained, data):
+    from ssm_vla.vla.train import validate_checkpoint
+
+    figures = validate_checkpoint(trained.run_dir, data, progress=False, encoders=vla_encoders(),
+                                  lpips=frozen_parts()[1])
+    assert figures["windows"] == trained.figures["val_windows"] and figures["step"] == 20
+    for key in ("val_action_mse", "val_action_mse_zero_noise", "val_action_mse_mean_baseline", "val_latent_accuracy",
+                "val_latent_accuracy_majority_baseline", "val_psnr_next_rgb", "val_psnr_next_rgb_copy"):
+        assert math.isfinite(figures[key]), key

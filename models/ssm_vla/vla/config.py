@@ -116,6 +116,9 @@ class ActionConfig:
     # 2 blocks: at batch 1 the head's cost is per-call overhead, paid 10 times a chunk (docs/BENCHMARKS.md)
     head_layers: int = 2
     head_heads: int = 4
+    # How the flow head reads c_t: "adaln" (one vector, adaLN-Zero), or "adaln+cross" (also cross-attention
+    # from the chunk rows to the Q_A c_t tokens in every block)
+    head_condition: str = "adaln"
     denoise_steps: int = 10  # Euler steps at inference, through the head only
     # Flow time t ~ Beta(a, b) * 0.999 + 0.001, t = 1 pure noise (openpi's sampling, favouring noisy times)
     time_beta: tuple[float, float] = (1.5, 1.0)
@@ -191,6 +194,8 @@ class VlaConfig:
                                  "action.head_d_model by action.head_heads")
         if not 0.0 <= t.dropout < 1.0:
             raise VlaConfigError(f"trunk.dropout must be in [0, 1), got {t.dropout}")
+        if a.head_condition not in ("adaln", "adaln+cross"):
+            raise VlaConfigError(f"action.head_condition must be 'adaln' or 'adaln+cross', got {a.head_condition!r}")
         if a.head not in ("flow", "regression"):
             raise VlaConfigError(f"action.head must be 'flow' or 'regression', got {a.head!r}")
         if v.depth_target not in DEPTH_TARGETS:
@@ -256,7 +261,7 @@ ARCHITECTURE_FIELDS: tuple[str, ...] = (
     "vision.decoder_layers", "vision.decoder_heads", "vision.residual", "vision.depth",
     "latent.enabled", "latent.future", "latent.tokens_per_frame", "latent.codebook_size",
     "action.queries", "action.horizon", "action.head", "action.head_d_model", "action.head_layers",
-    "action.head_heads",
+    "action.head_heads", "action.head_condition",
 )
 
 PRESETS: dict[str, dict[str, Any]] = {

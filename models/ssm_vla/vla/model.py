@@ -13,7 +13,8 @@ projected). Queries: V (VisualCoT), Z (N keyframes x T tokens, a keyframe embedd
 
 Stage 1's decoder reads the V states and the current frame's pixels of the vision camera (the past, as the
 paper's M_vision(s_{t-H:t}, l)) and predicts the frame at t + offset as a change of the current one. Stage 3's
-head is a DiT conditioned by adaLN-Zero on [MLP(time); Linear(c_t)], c_t = the A query states; it predicts the
+head is a DiT conditioned by adaLN-Zero on [MLP(time); Linear(c_t)], c_t = the A query states (with
+action.head_condition "adaln+cross" its blocks also cross-attend to the c_t tokens); it predicts the
 velocity of the flow (flow.py) for the whole chunk, normalised by the dataset's mean/std. The ACT-style baseline
 (kind "act") reads C with one query per chunk row and regresses the normalised chunk with a linear layer.
 """
@@ -191,25 +192,36 @@ class AdaLNBlock(nn.Module):
     Attention is one fused qkv projection and scaled_dot_product_attention: the head runs 10 times per chunk at
     batch 1, where nn.MultiheadAttention's per-call overhead is most of the cost."""
 
-    def __init__(self, d: int, heads: int) -> None:
+    def __init__(self, d: int, heads: int, cross: bool = False) -> None:
         super().__init__()
         self.heads = heads
         self.norm1 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
         self.qkv = nn.Linear(d, 3 * d)
         self.proj = nn.Linear(d, d)
+        if cross:  # cross-attention from the chunk rows to the c_t tokens (pre-norm, residual)
+            self.cross_norm = nn.LayerNorm(d, eps=1e-6)
+            self.cross_q = nn.Linear(d, d)
+            self.cross_kv = nn.Linear(d, 2 * d)
+            self.cross_proj = nn.Linear(d, d)
         self.norm2 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
         self.mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(approximate="tanh"), nn.Linear(4 * d, d))
         self.modulation = nn.Sequential(nn.SiLU(), nn.Linear(d, 6 * d))
         nn.init.zeros_(self.modulation[1].weight)  # adaLN-Zero: every block starts as the identity
         nn.init.zeros_(self.modulation[1].bias)
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, cond: torch.Tensor, memory: torch.Tensor | None = None) -> torch.Tensor:
         shift1, scale1, gate1, shift2, scale2, gate2 = self.modulation(cond)[:, None].chunk(6, dim=-1)
         b, n, d = x.shape
+        split = d // self.heads
         h = self.norm1(x) * (1 + scale1) + shift1
-        q, k, v = self.qkv(h).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        q, k, v = self.qkv(h).view(b, n, 3, self.heads, split).permute(2, 0, 3, 1, 4)
         attended = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(b, n, d)
         x = x + gate1 * self.proj(attended)
+        if memory is not None:
+            m = memory.shape[1]
+            q = self.cross_q(self.cross_norm(x)).view(b, n, self.heads, split).transpose(1, 2)
+            k, v = self.cross_kv(memory).view(b, m, 2, self.heads, split).permute(2, 0, 3, 1, 4)
+            x = x + self.cross_proj(F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(b, n, d))
         h = self.norm2(x) * (1 + scale2) + shift2
         return x + gate2 * self.mlp(h)
 
@@ -225,7 +237,11 @@ class FlowHead(nn.Module):
         self.row_pos = _embedding(a.horizon, d)
         self.time_mlp = nn.Sequential(nn.Linear(d, d), nn.SiLU(), nn.Linear(d, d))
         self.cond_proj = nn.Linear(a.queries * config.trunk.d_model, d)
-        self.blocks = nn.ModuleList(AdaLNBlock(d, a.head_heads) for _ in range(a.head_layers))
+        self.cross = a.head_condition == "adaln+cross"
+        if self.cross:
+            self.token_proj = nn.Linear(config.trunk.d_model, d)
+            self.token_pos = _embedding(a.queries, d)
+        self.blocks = nn.ModuleList(AdaLNBlock(d, a.head_heads, self.cross) for _ in range(a.head_layers))
         self.final_norm = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
         self.final_modulation = nn.Sequential(nn.SiLU(), nn.Linear(d, 2 * d))
         self.out = nn.Linear(d, action_dim)
@@ -234,14 +250,19 @@ class FlowHead(nn.Module):
             nn.init.zeros_(layer.bias)
 
     def condition(self, action_states: torch.Tensor) -> torch.Tensor:
-        """The c_t part of the conditioning (B, d): computed once per chunk, reused by every Euler step."""
-        return self.cond_proj(action_states.flatten(1))
+        """What the head reads of c_t, computed once per chunk and reused by every Euler step: (B, 1, d), the
+        adaLN vector, followed with "adaln+cross" by the Q_A projected c_t tokens the blocks cross-attend to."""
+        vector = self.cond_proj(action_states.flatten(1))[:, None]
+        if not self.cross:
+            return vector
+        return torch.cat([vector, self.token_proj(action_states) + self.token_pos[None]], dim=1)
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor) -> torch.Tensor:
-        cond = condition + self.time_mlp(time_embedding(t, self.d))
+        cond = condition[:, 0] + self.time_mlp(time_embedding(t, self.d))
+        memory = condition[:, 1:] if self.cross else None
         h = self.in_proj(x) + self.row_pos[None]
         for block in self.blocks:
-            h = block(h, cond)
+            h = block(h, cond, memory)
         shift, scale = self.final_modulation(cond)[:, None].chunk(2, dim=-1)
         return self.out(self.final_norm(h) * (1 + scale) + shift)
 

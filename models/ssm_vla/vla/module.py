@@ -179,7 +179,9 @@ def latent_figures(logits: torch.Tensor, tokens: torch.Tensor, valid: torch.Tens
 
 def frame_figures(frame: FrameOutput, x: VlaInputs) -> dict[str, float]:
     out = {"psnr_next_rgb": float(psnr(frame.rgb, x.next_rgb)),
-           "psnr_next_rgb_copy": float(psnr(x.current_rgb, x.next_rgb))}
+           "psnr_next_rgb_copy": float(psnr(x.current_rgb, x.next_rgb)),
+           "mse_next_rgb": float((frame.rgb - x.next_rgb).pow(2).mean()),
+           "mse_next_rgb_copy": float((x.current_rgb - x.next_rgb).pow(2).mean())}
     if frame.depth is not None and x.next_depth is not None:
         out["next_depth_absrel"] = float(depth_absrel(frame.depth, x.next_depth))
     return out

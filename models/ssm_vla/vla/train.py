@@ -126,7 +126,9 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
     `seed`, so the figures are deterministic and the training RNG is left as it was."""
     was_training = module.training
     module.eval()
-    groups = column_groups(get_action_space(space_name))
+    cfg = module.config
+    space = get_action_space(space_name)
+    groups = {**column_groups(space), **{label: [i] for i, label in enumerate(space.labels)}}
     sums: dict[str, float] = {}
     weights: dict[str, float] = {}
 
@@ -144,7 +146,7 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
             b = x.actions.shape[0]
             windows += b
             for key, value in step.metrics.items():
-                if key.startswith("loss") or key.startswith("psnr") or key == "next_depth_absrel":
+                if key.startswith(("loss", "psnr", "mse_next")) or key == "next_depth_absrel":
                     add(key, value, b)
             noise = torch.randn_like(x.actions)
             chunk = module.model.sample_actions(step.states, noise)
@@ -156,6 +158,12 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
             add("action_mse_mean_baseline", float((base.mean(-1) * valid).sum()) / max(rows, 1), rows)
             for name, cols in groups.items():
                 add(f"action_mse_{name}", float((err[..., cols].mean(-1) * valid).sum()) / max(rows, 1), rows)
+                add(f"action_mse_mean_baseline_{name}", float((base[..., cols].mean(-1) * valid).sum()) / max(rows, 1),
+                    rows)
+            if cfg.action.head == "flow":  # the sampler from the noise's mean: the flow's central chunk
+                central = module.model.sample_actions(step.states, torch.zeros_like(noise))
+                add("action_mse_zero_noise", float(((central - x.actions).pow(2).mean(-1) * valid).sum())
+                    / max(rows, 1), rows)
             if step.latent_logits is not None:
                 lv = x.latent_valid.float()
                 n = float(lv.sum())
@@ -167,6 +175,11 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
     if not windows:
         raise VlaRunError("no validation windows to evaluate")
     out: dict[str, Any] = {k: sums[k] / weights[k] for k in sums}
+    # PSNR of the mean squared error over all windows: per-window PSNR (psnr_next_rgb, the LAM's convention)
+    # weighs a nearly static window, where copying is almost exact, as much as one where the arm moves.
+    for key in ("", "_copy"):
+        if f"mse_next_rgb{key}" in out:
+            out[f"psnr_next_rgb_dataset{key}"] = 10.0 * math.log10(1.0 / max(out[f"mse_next_rgb{key}"], 1e-10))
     out["windows"] = windows
     return out
 
@@ -199,6 +212,10 @@ def plot_curves(records: list[dict[str, Any]], out: Path) -> Path:
             axes[index].plot(vsteps, [r.get(base) for r in val], "s--", label=base_label)
             axes[index].legend(fontsize=7)
         axes[index].set_title(title)
+    if any("psnr_next_rgb_dataset" in r for r in val):
+        axes[3].plot(vsteps, [r.get("psnr_next_rgb_dataset") for r in val], "x:", label="predicted, of the mean MSE")
+        axes[3].plot(vsteps, [r.get("psnr_next_rgb_dataset_copy") for r in val], "+:", label="copy, of the mean MSE")
+        axes[3].legend(fontsize=7)
     for ax in axes:
         ax.set_xlabel("step")
     fig.tight_layout()
@@ -324,6 +341,8 @@ class VlaTask:
             "val_latent_accuracy_majority_baseline": val.get("latent_accuracy_majority_baseline"),
             "val_psnr_next_rgb": val.get("psnr_next_rgb"),
             "val_psnr_next_rgb_copy_baseline": val.get("psnr_next_rgb_copy"),
+            "val_psnr_next_rgb_dataset": val.get("psnr_next_rgb_dataset"),
+            "val_psnr_next_rgb_dataset_copy_baseline": val.get("psnr_next_rgb_dataset_copy"),
             "val_next_depth_absrel": val.get("next_depth_absrel"),
             "val_loss": val.get("loss"),
             "params_trainable": trainable_parameters(module.model),
@@ -332,6 +351,29 @@ class VlaTask:
             "attention": self.vla.attention,
         }
         return figures
+
+
+def validate_checkpoint(ckpt: str | Path, data: str | Path, windows: int = 0, split: str = "val",
+                        lam: str | Path | None = None, progress: bool = True, batch: int = 32,
+                        encoders: tuple | None = None, lpips: torch.nn.Module | None = None) -> dict[str, Any]:
+    """The validation figures of a trained run on a dataset split: all windows (or `windows` spread evenly), the
+    baselines from that dataset's training split, deterministic like the figures training reports."""
+    from ssm_vla.training.data import subset_loader
+    from ssm_vla.vla.policy import load_vla
+
+    model, spec, checkpoint = load_vla(ckpt)
+    config = model.config
+    train_config = from_mapping(TrainConfig, checkpoint.config.get("train", {}), where=f"{checkpoint.path} train")
+    lam = lam if lam is not None else (spec.lam or {}).get("run")
+    task = VlaTask(config, train_config, data, lam, lpips=lpips, encoders=encoders)
+    module = task.build_module(torch.device("cpu"))
+    module.model = model
+    train_windows, val_windows = task.open_data(module, Dist(), progress)
+    chosen = val_windows if split == "val" else train_windows
+    rows = spread(len(chosen), windows)
+    figures = evaluate(module, subset_loader(chosen, rows, batch), task.reference, task.space.name)
+    return {"checkpoint": str(checkpoint.path), "step": checkpoint.step, "data": str(data), "split": split,
+            "windows": figures.pop("windows"), **{f"{split}_{k}": v for k, v in figures.items()}}
 
 
 def train_vla(vla: VlaConfig | None, train: TrainConfig | None, data: str | Path, run_dir: str | Path,
@@ -358,4 +400,4 @@ def train_vla(vla: VlaConfig | None, train: TrainConfig | None, data: str | Path
 
 
 __all__ = ["Baselines", "VlaTask", "VlaTrainingError", "baselines", "evaluate", "finite_figures", "plot_curves",
-           "resolve_run_config", "train_vla"]
+           "resolve_run_config", "train_vla", "validate_checkpoint"]

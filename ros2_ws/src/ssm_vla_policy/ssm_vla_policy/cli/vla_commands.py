@@ -66,6 +66,21 @@ def _visualize(args: argparse.Namespace) -> CommandResult:
     return CommandResult({"ok": True, **out.mapping()}, f"wrote {out.path} (episode {out.episode}, step {out.t})")
 
 
+def _validate(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.vla.train import finite_figures, validate_checkpoint
+
+    with _reported():
+        figures = finite_figures(validate_checkpoint(args.ckpt, args.data, windows=args.windows, split=args.split,
+                                                     lam=args.lam, progress=not args.json))
+    s = args.split
+    lines = [f"{figures['windows']} {s} windows of {args.data}, checkpoint {figures['checkpoint']}"]
+    for key in ("action_mse", "action_mse_zero_noise", "action_mse_mean_baseline", "latent_accuracy",
+                "latent_accuracy_majority_baseline", "psnr_next_rgb", "psnr_next_rgb_copy", "next_depth_absrel"):
+        if figures.get(f"{s}_{key}") is not None:
+            lines.append(f"  {key:<36} {figures[f'{s}_{key}']:.4f}")
+    return CommandResult({"ok": True, **figures}, "\n".join(lines))
+
+
 def add_train_parser(models: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     vla = models.add_parser(
         "vla", parents=[common], help="train SSM-VLA (or the ACT baseline) on a dataset with an F-LAM's tokens",
@@ -102,3 +117,13 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     vis.add_argument("--window", type=int, default=0, help="which window of the split (its index; default 0)")
     vis.add_argument("--split", default="val", choices=["val", "train"])
     vis.set_defaults(handler=_visualize)
+    val = commands.add_parser(
+        "validate", parents=[common], help="the offline figures of a trained run on a dataset split",
+        description="Validation figures (the ones training reports, against the same baselines) of a checkpoint on "
+                    "a dataset's validation (or training) split: every window, or --windows of them spread evenly.")
+    val.add_argument("--ckpt", required=True, help="VLA run directory or checkpoint directory")
+    val.add_argument("--data", required=True, help="dataset directory")
+    val.add_argument("--lam", help="F-LAM run for the plan's targets (default: the one the checkpoint names)")
+    val.add_argument("--windows", type=int, default=0, help="windows to evaluate, spread over the split (0 = all)")
+    val.add_argument("--split", default="val", choices=["val", "train"])
+    val.set_defaults(handler=_validate)
