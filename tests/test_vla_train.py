@@ -351,5 +351,19 @@ def test_validate_reports_the_training_figures_of_a_checkpoint_on_every_window(t
                                   lpips=frozen_parts()[1])
     assert figures["windows"] == trained.figures["val_windows"] and figures["step"] == 20
     for key in ("val_action_mse", "val_action_mse_zero_noise", "val_action_mse_mean_baseline", "val_latent_accuracy",
-                "val_latent_accuracy_majority_baseline", "val_psnr_next_rgb", "val_psnr_next_rgb_copy"):
+                "val_latent_accuracy_majority_baseline", "val_psnr_next_rgb", "val_psnr_next_rgb_copy",
+                "val_psnr_next_rgb_motion_q1", "val_psnr_next_rgb_copy_motion_q4"):
         assert math.isfinite(figures[key]), key
+    assert 0.0 <= figures["val_psnr_next_rgb_beats_copy_fraction"] <= 1.0
+
+
+def test_the_visualcot_frame_is_scored_per_quartile_of_scene_motion():
+    from ssm_vla.vla.train import motion_quartile_figures
+
+    copied = torch.tensor([1e-4, 2e-4, 1e-3, 2e-3, 4e-3, 5e-3, 1e-2, 2e-2])  # two windows per quartile
+    predicted = torch.where(copied < 1e-3, copied * 10, copied / 10)  # worse when still, better when moving
+    figures = motion_quartile_figures(torch.stack([predicted, copied], 1))
+    assert figures["psnr_next_rgb_beats_copy_fraction"] == 0.75
+    assert figures["psnr_next_rgb_copy_motion_q1"] == pytest.approx((40 + 10 * math.log10(5000)) / 2, abs=1e-4)
+    assert figures["psnr_next_rgb_motion_q1"] == pytest.approx(figures["psnr_next_rgb_copy_motion_q1"] - 10, abs=1e-4)
+    assert figures["psnr_next_rgb_motion_q4"] == pytest.approx(figures["psnr_next_rgb_copy_motion_q4"] + 10, abs=1e-4)

@@ -120,10 +120,12 @@ def baselines(windows: VlaWindows, stats: NormStats, limit: int = BASELINE_WINDO
 
 
 @torch.no_grad()
-def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, seed: int = 0) -> dict[str, Any]:
+def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, seed: int = 0,
+             motion_quartiles: bool = False) -> dict[str, Any]:
     """Validation figures: batch losses, sampled-chunk error against the mean chunk, plan accuracy against the
     majority token, VisualCoT PSNR against copying. Noise and flow times come from a forked RNG seeded with
-    `seed`, so the figures are deterministic and the training RNG is left as it was."""
+    `seed`, so the figures are deterministic and the training RNG is left as it was. `motion_quartiles`: also
+    the VisualCoT figures per quartile of scene motion (`motion_quartile_figures`)."""
     was_training = module.training
     module.eval()
     cfg = module.config
@@ -138,6 +140,7 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
             weights[key] = weights.get(key, 0.0) + weight
 
     windows = 0
+    frame_mse: list[torch.Tensor] = []  # per window: (predicted, copied) squared error of the VisualCoT frame
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         for batch in loader:
@@ -148,6 +151,9 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
             for key, value in step.metrics.items():
                 if key.startswith(("loss", "psnr", "mse_next")) or key == "next_depth_absrel":
                     add(key, value, b)
+            if motion_quartiles and step.frame is not None:
+                frame_mse.append(torch.stack([(step.frame.rgb - x.next_rgb).pow(2).mean((1, 2, 3)),
+                                              (x.current_rgb - x.next_rgb).pow(2).mean((1, 2, 3))], 1))
             noise = torch.randn_like(x.actions)
             chunk = module.model.sample_actions(step.states, noise)
             valid = x.action_valid.float()
@@ -180,7 +186,24 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
     for key in ("", "_copy"):
         if f"mse_next_rgb{key}" in out:
             out[f"psnr_next_rgb_dataset{key}"] = 10.0 * math.log10(1.0 / max(out[f"mse_next_rgb{key}"], 1e-10))
+    if frame_mse:
+        out.update(motion_quartile_figures(torch.cat(frame_mse)))
     out["windows"] = windows
+    return out
+
+
+def motion_quartile_figures(frame_mse: torch.Tensor) -> dict[str, float]:
+    """VisualCoT PSNR against copying per quartile of the copy error (q1: the stillest windows, where copying
+    is almost exact; q4: the arm moving most), and the share of windows where the frame beats copying.
+    `frame_mse`: (windows, 2), each window's predicted and copied squared error."""
+    predicted, copied = frame_mse[:, 0], frame_mse[:, 1]
+    db = lambda mse: 10.0 * torch.log10(1.0 / mse.clamp_min(1e-10))  # noqa: E731
+    out = {"psnr_next_rgb_beats_copy_fraction": float((predicted < copied).float().mean())}
+    order = torch.argsort(copied)
+    for q, rows in enumerate(torch.tensor_split(order, 4), start=1):
+        if len(rows):
+            out[f"psnr_next_rgb_motion_q{q}"] = float(db(predicted[rows]).mean())
+            out[f"psnr_next_rgb_copy_motion_q{q}"] = float(db(copied[rows]).mean())
     return out
 
 
@@ -371,7 +394,8 @@ def validate_checkpoint(ckpt: str | Path, data: str | Path, windows: int = 0, sp
     train_windows, val_windows = task.open_data(module, Dist(), progress)
     chosen = val_windows if split == "val" else train_windows
     rows = spread(len(chosen), windows)
-    figures = evaluate(module, subset_loader(chosen, rows, batch), task.reference, task.space.name)
+    figures = evaluate(module, subset_loader(chosen, rows, batch), task.reference, task.space.name,
+                       motion_quartiles=True)
     return {"checkpoint": str(checkpoint.path), "step": checkpoint.step, "data": str(data), "split": split,
             "windows": figures.pop("windows"), **{f"{split}_{k}": v for k, v in figures.items()}}
 

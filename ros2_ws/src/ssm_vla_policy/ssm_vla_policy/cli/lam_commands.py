@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-from ssm_vla_policy.cli.output import CliError, CommandResult
-from ssm_vla_policy.cli.run_arguments import add_run_arguments, reporting_rank, resolved_configs, run_report
+from ssm_vla_policy.cli.output import CommandResult, reported
+from ssm_vla_policy.cli.run_arguments import add_train_command, reporting_rank, resolved_configs, run_report
 
 
 def _errors():
@@ -23,12 +23,10 @@ def _errors():
 def _train(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.lam.train import finite_figures, resolve_run_config, train_lam
 
-    try:
+    with reported(_errors()):
         lam, train = resolved_configs(args, resolve_run_config, "tiny, paper")
         result = train_lam(lam, train, args.data, args.out, resume=args.resume, until=args.until,
                            progress=not args.no_progress, device=args.device)
-    except _errors() as exc:
-        raise CliError(str(exc)) from None
     if not reporting_rank():
         return CommandResult(None)  # torchrun: rank 0 reports for the run
     data, f = run_report(result, finite_figures(result.figures))
@@ -44,10 +42,8 @@ def _train(args: argparse.Namespace) -> CommandResult:
 def _visualize(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.lam.visualize import visualize
 
-    try:
+    with reported(_errors()):
         out = visualize(args.ckpt, args.data, args.out, windows=args.windows, split=args.split, camera=args.camera)
-    except _errors() as exc:
-        raise CliError(str(exc)) from None
     return CommandResult({"ok": True, "out": str(out.path), "windows": out.windows, "camera": out.camera,
                           "psnr_rgb": out.psnr_rgb, "psnr_rgb_copy": out.psnr_rgb_copy},
                          f"wrote {out.path} ({len(out.windows)} windows, camera {out.camera})")
@@ -56,10 +52,8 @@ def _visualize(args: argparse.Namespace) -> CommandResult:
 def _tokens(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.lam.tokens import export_tokens
 
-    try:
+    with reported(_errors()):
         report = export_tokens(args.ckpt, args.data, args.out, progress=not args.json)
-    except _errors() as exc:
-        raise CliError(str(exc)) from None
     return CommandResult({"ok": True, **report}, f"wrote {report['tokens']} and {report['index']}: "
                                                  f"{report['windows']} windows of {report['episodes']} episodes")
 
@@ -67,10 +61,8 @@ def _tokens(args: argparse.Namespace) -> CommandResult:
 def _probe(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.lam.train import finite_figures, probe_checkpoint
 
-    try:
+    with reported(_errors()):
         result = probe_checkpoint(args.ckpt, args.data, probe_windows=args.windows, progress=not args.json)
-    except _errors() as exc:
-        raise CliError(str(exc)) from None
     figures = finite_figures(result.figures())
     groups = ", ".join(f"{name} {value:.3f}" for name, value in result.r2_groups.items())
     return CommandResult({"ok": True, "ckpt": args.ckpt, "data": args.data, **figures},
@@ -81,18 +73,13 @@ def _probe(args: argparse.Namespace) -> CommandResult:
 
 def add_train_parser(models: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     """`ssm-vla train lam` (the `train` group lives in train_commands)."""
-    lam = models.add_parser(
-        "lam", parents=[common], help="train the Farsighted-LAM (single process or under torchrun)",
+    add_train_command(
+        models, common, "lam", help="train the Farsighted-LAM (single process or under torchrun)",
         description="Train a Farsighted-LAM: progress bar, periodic validation, checkpoints in OUT/checkpoints "
                     "(OUT/last = the last good one), OUT/metrics.jsonl and OUT/curves.png. The same command "
-                    "under `torchrun --nproc_per_node=K` trains data parallel.")
-    lam.add_argument("--config", help="preset name (tiny, paper) or a YAML file {preset, lam: {...}, train: {...}}")
-    lam.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                     help="override one field, e.g. lam.future=1, lam.optim.lr=3e-4, train.val_every=50 (repeatable)")
-    lam.add_argument("--ablation", action="append", metavar="NAME",
-                     help="the paper's ablations: one_frame (N=1), no_depth (repeatable)")
-    add_run_arguments(lam)
-    lam.set_defaults(handler=_train)
+                    "under `torchrun --nproc_per_node=K` trains data parallel.",
+        presets="tiny, paper", set_examples="lam.future=1, lam.optim.lr=3e-4, train.val_every=50",
+        ablations="one_frame (N=1), no_depth", handler=_train)
 
 
 def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:

@@ -7,7 +7,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -20,6 +22,15 @@ class CliError(Exception):
     def __init__(self, reason: str, exit_code: int = 1):
         super().__init__(reason)
         self.exit_code = exit_code
+
+
+@contextlib.contextmanager
+def reported(errors: tuple[type[BaseException], ...], exit_code: int = 1) -> Iterator[None]:
+    """The library's refusals (`errors`) as a one-line CliError with `exit_code`."""
+    try:
+        yield
+    except errors as exc:
+        raise CliError(str(exc), exit_code) from None
 
 
 @dataclass

@@ -10,6 +10,21 @@ from typing import Any
 from ssm_vla_policy.cli.output import CliError
 
 
+def add_train_command(models: argparse._SubParsersAction, common: argparse.ArgumentParser, name: str, *,
+                      help: str, description: str, presets: str, set_examples: str, ablations: str,
+                      handler: Callable) -> argparse.ArgumentParser:
+    """`ssm-vla train NAME`: --config/--set/--ablation and the run arguments every trainer takes."""
+    parser = models.add_parser(name, parents=[common], help=help, description=description)
+    parser.add_argument("--config", help=f"preset ({presets}) or a YAML file {{preset, {name}: {{...}}, train: {{...}}}}")
+    parser.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
+                        help=f"override one field, e.g. {set_examples} (repeatable)")
+    parser.add_argument("--ablation", action="append", metavar="NAME",
+                        help=f"the paper's ablations: {ablations} (repeatable)")
+    add_run_arguments(parser)
+    parser.set_defaults(handler=handler)
+    return parser
+
+
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="dataset directory (ssm-vla dataset build)")
     parser.add_argument("--out", required=True, help="run directory (new, or an existing run with --resume)")

@@ -8,10 +8,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-from collections.abc import Iterator
 
-from ssm_vla_policy.cli.output import CliError, CommandResult
-from ssm_vla_policy.cli.run_arguments import add_run_arguments, reporting_rank, resolved_configs, run_report
+from ssm_vla_policy.cli.output import CommandResult, reported
+from ssm_vla_policy.cli.run_arguments import add_train_command, reporting_rank, resolved_configs, run_report
 
 
 def _input_errors():
@@ -24,19 +23,16 @@ def _input_errors():
     return (VlaConfigError, VlaDataError, DeploymentMismatchError, DatasetError, EncoderError)
 
 
-@contextlib.contextmanager
-def _reported() -> Iterator[None]:
+def _reported():
     """Input refusals exit 2, other failures (a stopped run) 1, each as one line."""
     from safetensors import SafetensorError
     from ssm_vla.lam.config import LamError
     from ssm_vla.vla.config import VlaError
 
-    try:
-        yield
-    except _input_errors() as exc:
-        raise CliError(str(exc), exit_code=2) from None
-    except (VlaError, LamError, SafetensorError) as exc:
-        raise CliError(str(exc)) from None
+    stack = contextlib.ExitStack()
+    stack.enter_context(reported((VlaError, LamError, SafetensorError)))
+    stack.enter_context(reported(_input_errors(), exit_code=2))  # inner: the input errors are VlaErrors too
+    return stack
 
 
 def _train(args: argparse.Namespace) -> CommandResult:
@@ -78,26 +74,26 @@ def _validate(args: argparse.Namespace) -> CommandResult:
                 "latent_accuracy_majority_baseline", "psnr_next_rgb", "psnr_next_rgb_copy", "next_depth_absrel"):
         if figures.get(f"{s}_{key}") is not None:
             lines.append(f"  {key:<36} {figures[f'{s}_{key}']:.4f}")
+    quartiles = [(figures.get(f"{s}_psnr_next_rgb_motion_q{q}"), figures.get(f"{s}_psnr_next_rgb_copy_motion_q{q}"))
+                 for q in range(1, 5)]
+    if all(p is not None and c is not None for p, c in quartiles):
+        lines.append("  psnr_next_rgb by scene motion (q1 stillest .. q4), predicted / copy: "
+                     + ", ".join(f"{p:.2f} / {c:.2f}" for p, c in quartiles)
+                     + f"; beats copying on {figures[f'{s}_psnr_next_rgb_beats_copy_fraction']:.0%} of windows")
     return CommandResult({"ok": True, **figures}, "\n".join(lines))
 
 
 def add_train_parser(models: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
-    vla = models.add_parser(
-        "vla", parents=[common], help="train SSM-VLA (or the ACT baseline) on a dataset with an F-LAM's tokens",
+    parser = add_train_command(
+        models, common, "vla", help="train SSM-VLA (or the ACT baseline) on a dataset with an F-LAM's tokens",
         description="Train an SSM-VLA policy: the F-LAM's tokens of the dataset are exported on the way in (or "
                     "reused), the frozen features cached; progress bar, validation against the baselines, "
                     "checkpoints in OUT/checkpoints (OUT/last = the last good one), OUT/metrics.jsonl and "
-                    "OUT/curves.png. The same command under `torchrun --nproc_per_node=K` trains data parallel.")
-    vla.add_argument("--config", help="preset (tiny, paper, baseline_act) or a YAML file {preset, vla: {...}, "
-                                      "train: {...}}")
-    vla.add_argument("--lam", help="F-LAM run directory whose tokens the latent plan predicts (needed unless the "
-                                   "config has no latent stage: no_lam, baseline_act)")
-    vla.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
-                     help="override one field, e.g. vla.trunk.layers=4, vla.optim.lr=3e-4, train.val_every=50")
-    vla.add_argument("--ablation", action="append", metavar="NAME",
-                     help="the paper's ablations: no_lam, lam_one_frame, causal, no_depth (repeatable)")
-    add_run_arguments(vla)
-    vla.set_defaults(handler=_train)
+                    "OUT/curves.png. The same command under `torchrun --nproc_per_node=K` trains data parallel.",
+        presets="tiny, paper, baseline_act", set_examples="vla.trunk.layers=4, vla.optim.lr=3e-4, train.val_every=50",
+        ablations="no_lam, lam_one_frame, causal, no_depth", handler=_train)
+    parser.add_argument("--lam", help="F-LAM run directory whose tokens the latent plan predicts (needed unless the "
+                                      "config has no latent stage: no_lam, baseline_act)")
 
 
 def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
