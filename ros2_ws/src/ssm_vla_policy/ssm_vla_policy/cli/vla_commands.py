@@ -100,26 +100,24 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser = subparsers.add_parser("vla", parents=[common], help="look at a trained SSM-VLA",
                                    description="Checks of a trained SSM-VLA policy.")
     commands = parser.add_subparsers(dest="vla_command", metavar="ACTION", required=True)
+    run = argparse.ArgumentParser(add_help=False)  # what both checks read: a checkpoint on a dataset split
+    run.add_argument("--ckpt", required=True, help="VLA run directory or checkpoint directory")
+    run.add_argument("--data", required=True, help="dataset directory")
+    run.add_argument("--lam", help="F-LAM run for the plan's targets and decodes (default: the one the checkpoint "
+                                   "was trained with)")
+    run.add_argument("--split", default="val", choices=["val", "train"])
     vis = commands.add_parser(
-        "visualize", parents=[common], help="the paper's latent figure, the VisualCoT frame and the chunk",
+        "visualize", parents=[common, run], help="the paper's latent figure, the VisualCoT frame and the chunk",
         description="For one validation window: the current frame, the ground-truth future keyframes, their F-LAM "
                     "decodes from the ground-truth tokens and from the VLA's predicted tokens and the difference; "
                     "the VisualCoT frame (RGB and depth) beside the real one; the predicted chunk against the "
                     "executed actions.")
-    vis.add_argument("--ckpt", required=True, help="VLA run directory or checkpoint directory")
-    vis.add_argument("--data", required=True, help="dataset directory")
     vis.add_argument("--out", required=True, help="FILE.png")
-    vis.add_argument("--lam", help="F-LAM run for the decodes (default: the one the checkpoint was trained with)")
     vis.add_argument("--window", type=int, default=0, help="which window of the split (its index; default 0)")
-    vis.add_argument("--split", default="val", choices=["val", "train"])
     vis.set_defaults(handler=_visualize)
     val = commands.add_parser(
-        "validate", parents=[common], help="the offline figures of a trained run on a dataset split",
+        "validate", parents=[common, run], help="the offline figures of a trained run on a dataset split",
         description="Validation figures (the ones training reports, against the same baselines) of a checkpoint on "
                     "a dataset's validation (or training) split: every window, or --windows of them spread evenly.")
-    val.add_argument("--ckpt", required=True, help="VLA run directory or checkpoint directory")
-    val.add_argument("--data", required=True, help="dataset directory")
-    val.add_argument("--lam", help="F-LAM run for the plan's targets (default: the one the checkpoint names)")
     val.add_argument("--windows", type=int, default=0, help="windows to evaluate, spread over the split (0 = all)")
-    val.add_argument("--split", default="val", choices=["val", "train"])
     val.set_defaults(handler=_validate)
