@@ -15,10 +15,19 @@ import torch
 from ssm_vla.lam.losses import depth_valid
 
 
+def image_mse(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Each image's mean squared error, images (..., 3, H, W) -> (...)."""
+    return (pred.float() - target.float()).pow(2).flatten(-3).mean(-1)
+
+
+def psnr_of_mse(mse: torch.Tensor) -> torch.Tensor:
+    """10 log10(1 / MSE) per image, images in [0, 1]; 100 dB for an exact copy."""
+    return 10.0 * torch.log10(1.0 / mse.clamp_min(1e-10))
+
+
 def psnr(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Mean over images of 10 log10(1 / MSE), images (..., 3, H, W) in [0, 1]; 100 dB for an exact copy."""
-    mse = (pred.float() - target.float()).pow(2).flatten(-3).mean(-1)
-    return (10.0 * torch.log10(1.0 / mse.clamp_min(1e-10))).mean()
+    return psnr_of_mse(image_mse(pred, target)).mean()
 
 
 def depth_absrel(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:

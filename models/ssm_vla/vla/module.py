@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from ssm_vla.frames import resize_square
-from ssm_vla.lam.metrics import depth_absrel, psnr
+from ssm_vla.lam.metrics import depth_absrel, image_mse, psnr_of_mse
 from ssm_vla.vla.config import VlaConfig
 from ssm_vla.vla.depth import DepthAlignmentError, pseudo_depth
 from ssm_vla.vla.flow import interpolate, sample_time
@@ -177,11 +177,16 @@ def latent_figures(logits: torch.Tensor, tokens: torch.Tensor, valid: torch.Tens
             "latent_windows": int(w.sum())}
 
 
+def frame_errors(frame: FrameOutput, x: VlaInputs) -> torch.Tensor:
+    """(B, 2): each window's squared error of the VisualCoT frame and of copying the current frame."""
+    return torch.stack([image_mse(frame.rgb, x.next_rgb), image_mse(x.current_rgb, x.next_rgb)], 1)
+
+
 def frame_figures(frame: FrameOutput, x: VlaInputs) -> dict[str, float]:
-    out = {"psnr_next_rgb": float(psnr(frame.rgb, x.next_rgb)),
-           "psnr_next_rgb_copy": float(psnr(x.current_rgb, x.next_rgb)),
-           "mse_next_rgb": float((frame.rgb - x.next_rgb).pow(2).mean()),
-           "mse_next_rgb_copy": float((x.current_rgb - x.next_rgb).pow(2).mean())}
+    errors = frame_errors(frame, x)
+    psnr, mse = psnr_of_mse(errors).mean(0), errors.mean(0)
+    out = {"psnr_next_rgb": float(psnr[0]), "psnr_next_rgb_copy": float(psnr[1]),
+           "mse_next_rgb": float(mse[0]), "mse_next_rgb_copy": float(mse[1])}
     if frame.depth is not None and x.next_depth is not None:
         out["next_depth_absrel"] = float(depth_absrel(frame.depth, x.next_depth))
     return out

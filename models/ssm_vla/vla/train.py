@@ -64,7 +64,8 @@ from ssm_vla.vla.data import (
     state_sha256,
 )
 from ssm_vla.vla.model import NormStats, trainable_parameters
-from ssm_vla.vla.module import VlaModule
+from ssm_vla.lam.metrics import psnr_of_mse
+from ssm_vla.vla.module import VlaModule, frame_errors
 from ssm_vla.vla.spec import DeploymentSpec
 
 BASELINE_WINDOWS = 5000  # training windows the mean-chunk and majority-token baselines are computed from
@@ -152,8 +153,7 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
                 if key.startswith(("loss", "psnr", "mse_next")) or key == "next_depth_absrel":
                     add(key, value, b)
             if motion_quartiles and step.frame is not None:
-                frame_mse.append(torch.stack([(step.frame.rgb - x.next_rgb).pow(2).mean((1, 2, 3)),
-                                              (x.current_rgb - x.next_rgb).pow(2).mean((1, 2, 3))], 1))
+                frame_mse.append(frame_errors(step.frame, x))
             noise = torch.randn_like(x.actions)
             chunk = module.model.sample_actions(step.states, noise)
             valid = x.action_valid.float()
@@ -197,13 +197,12 @@ def motion_quartile_figures(frame_mse: torch.Tensor) -> dict[str, float]:
     is almost exact; q4: the arm moving most), and the share of windows where the frame beats copying.
     `frame_mse`: (windows, 2), each window's predicted and copied squared error."""
     predicted, copied = frame_mse[:, 0], frame_mse[:, 1]
-    db = lambda mse: 10.0 * torch.log10(1.0 / mse.clamp_min(1e-10))  # noqa: E731
     out = {"psnr_next_rgb_beats_copy_fraction": float((predicted < copied).float().mean())}
     order = torch.argsort(copied)
     for q, rows in enumerate(torch.tensor_split(order, 4), start=1):
         if len(rows):
-            out[f"psnr_next_rgb_motion_q{q}"] = float(db(predicted[rows]).mean())
-            out[f"psnr_next_rgb_copy_motion_q{q}"] = float(db(copied[rows]).mean())
+            out[f"psnr_next_rgb_motion_q{q}"] = float(psnr_of_mse(predicted[rows]).mean())
+            out[f"psnr_next_rgb_copy_motion_q{q}"] = float(psnr_of_mse(copied[rows]).mean())
     return out
 
 
