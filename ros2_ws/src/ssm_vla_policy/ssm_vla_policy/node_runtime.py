@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -27,16 +28,26 @@ def to_seconds(t) -> float:
     return t.sec + t.nanosec * 1e-9
 
 
+def _sec_nanosec(seconds: float) -> tuple[int, int]:
+    # Split before scaling: seconds * 1e9 near 1.8e18 has a 256 ns float spacing, so a stamp would
+    # not survive the round trip Time -> float -> Time; the whole seconds are exact, the fraction fits.
+    whole = math.floor(seconds)
+    nanosec = round((seconds - whole) * 1e9)
+    if nanosec == 1_000_000_000:
+        whole, nanosec = whole + 1, 0
+    return whole, nanosec
+
+
 def to_time(seconds: float) -> Time:
-    """Float seconds as builtin_interfaces/Time (rounded to the nanosecond)."""
-    nanoseconds = round(seconds * 1e9)
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    """Float seconds as builtin_interfaces/Time (rounded to the nanosecond; to_seconds gives `seconds` back)."""
+    sec, nanosec = _sec_nanosec(seconds)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def to_duration(seconds: float) -> Duration:
     """Float seconds as builtin_interfaces/Duration (rounded to the nanosecond)."""
-    nanoseconds = round(seconds * 1e9)
-    return Duration(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    sec, nanosec = _sec_nanosec(seconds)
+    return Duration(sec=sec, nanosec=nanosec)
 
 
 class NodeConfigError(ValueError):
