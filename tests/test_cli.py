@@ -9,7 +9,8 @@ import pytest
 from cli_helpers import single_json_object, ssm_vla
 
 SUBCOMMANDS = ["doctor", "graph", "launch", "demo", "check-tasks", "bench", "collect", "train", "eval", "dataset", "lam"]
-NOT_IN_THIS_RELEASE = ["eval"]
+# A command that cannot run (here: a checkpoint that does not exist) says why in one line.
+REFUSED = [("eval", "--checkpoint", "/nonexistent/run")]
 
 
 @pytest.mark.parametrize("command", SUBCOMMANDS)
@@ -20,18 +21,18 @@ def test_every_subcommand_has_help(command):
     assert "--json" in done.stdout
 
 
-@pytest.mark.parametrize("command", NOT_IN_THIS_RELEASE)
-def test_unfinished_subcommand_fails_with_a_one_line_reason(command):
-    done = ssm_vla(command)
-    assert done.returncode != 0
+@pytest.mark.parametrize("argv", REFUSED)
+def test_a_command_that_cannot_run_fails_with_a_one_line_reason(argv):
+    done = ssm_vla(*argv)
+    assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"ssm-vla {command}: error: ")
+    assert len(lines) == 1 and lines[0].startswith(f"ssm-vla {argv[0]}: error: ") and "/nonexistent/run" in lines[0]
     assert done.stdout == ""
 
 
-@pytest.mark.parametrize("command", NOT_IN_THIS_RELEASE)
-def test_failure_under_json_is_still_exactly_one_object(command):
-    done = ssm_vla(command, "--json")
+@pytest.mark.parametrize("argv", REFUSED)
+def test_failure_under_json_is_still_exactly_one_object(argv):
+    done = ssm_vla(*argv, "--json")
     assert done.returncode != 0
     result = single_json_object(done.stdout)
     assert result["ok"] is False and result["error"]

@@ -51,7 +51,19 @@ def test_policy_options_become_policy_parameters():
     graph = build_graph(GraphOptions(profile="robot", checkpoint="/ckpt", device="cuda:0",
                                      instruction="put the pink ball into the box"))
     assert graph.node("policy").parameters == {
-        "checkpoint": "/ckpt", "device": "cuda:0", "instruction": "put the pink ball into the box"}
+        "checkpoint": "/ckpt", "device": "cuda:0", "instruction": "put the pink ball into the box",
+        "replan_every": 0, "publish_visual_cot": False, "threads": 0}
+
+
+def test_in_lockstep_the_bridge_and_the_policy_agree_on_what_an_inference_costs():
+    graph = build_graph(GraphOptions(timing_mode="lockstep", checkpoint="/ckpt", policy_latency_s=0.03,
+                                     camera_size=128))
+    assert graph.node("piper_sim_bridge").parameters["lockstep_policy_latency_s"] == 0.03
+    assert graph.node("piper_sim_bridge").parameters["lockstep_wait_for"] == "joint_command,action_chunk"
+    policy = graph.node("policy").parameters
+    assert (policy["lockstep_latency_s"], policy["camera_size"]) == (0.03, 128)
+    realtime = build_graph(GraphOptions(checkpoint="/ckpt"))
+    assert "lockstep_latency_s" not in realtime.node("policy").parameters
 
 
 def test_camera_size_sets_the_frames_camera_ingest_publishes():

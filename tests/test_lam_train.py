@@ -16,7 +16,7 @@ from lam_helpers import frozen_parts, single_thread
 from safetensors.torch import load_file, save_file
 from ssm_vla.data.dataset import Dataset, DatasetConfig, build_dataset, find_bags
 from ssm_vla.lam import LamCheckpointError, LamConfigError, LamInputError
-from ssm_vla.lam.checkpoint import LamRunError
+from ssm_vla.lam.checkpoint import LamRunError, open_checkpoint
 from ssm_vla.lam.tokens import export_tokens
 from ssm_vla.lam.train import (
     LamTrainingError,
@@ -154,9 +154,19 @@ def test_renamed_weight_keys_are_named(trained, tmp_path):
 def test_an_incomplete_checkpoint_names_the_missing_file(trained, tmp_path):
     ckpt = tmp_path / "ckpt"
     shutil.copytree(trained.checkpoint, ckpt)
-    (ckpt / "optimizer.safetensors").unlink()
-    with pytest.raises(LamRunError, match="missing optimizer.safetensors"):
+    (ckpt / "model.safetensors").unlink()
+    with pytest.raises(LamRunError, match="missing model.safetensors"):
         load_lam(ckpt, frozen=frozen_parts())
+
+
+def test_weights_alone_load_for_inference_but_training_cannot_resume_from_them(trained, tmp_path):
+    ckpt = tmp_path / "ckpt"
+    shutil.copytree(trained.checkpoint, ckpt)
+    for name in ("optimizer.safetensors", "optimizer.json", "rng.safetensors"):
+        (ckpt / name).unlink()
+    load_lam(ckpt, frozen=frozen_parts())
+    with pytest.raises(LamRunError, match="missing optimizer.safetensors, optimizer.json, rng.safetensors"):
+        open_checkpoint(ckpt, resumable=True)
 
 
 def test_run_configs_take_presets_ablations_overrides_and_yaml_files(tmp_path):

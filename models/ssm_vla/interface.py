@@ -47,6 +47,10 @@ class StackTopics:
     episode_status: str = "episode_status"  # ssm_vla_msgs/EpisodeStatus
     diagnostics: str = "/diagnostics"  # diagnostic_msgs/DiagnosticArray (absolute, as ROS tools expect)
     set_instruction_service: str = "set_instruction"  # ssm_vla_msgs/srv/SetInstruction
+    pause_policy_service: str = "pause_policy"  # std_srvs/srv/SetBool: true pauses (no chunks), false resumes
+    # The policy's VisualCoT: its predicted next frame of the scene camera (rgb8; 32FC1 metres), for viewers
+    visual_cot_rgb: str = "policy/visual_cot/color/image_raw"
+    visual_cot_depth: str = "policy/visual_cot/depth/image_raw"
     reset_episode_service: str = "reset_episode"  # ssm_vla_msgs/srv/ResetEpisode
     start_recording_service: str = "start_recording"  # ssm_vla_msgs/srv/StartRecording (recorder)
     stop_recording_service: str = "stop_recording"  # ssm_vla_msgs/srv/StopRecording (recorder)

@@ -14,6 +14,6 @@ class LamRunError(LamError, RunError):
     """A LAM run directory or checkpoint that cannot be used as asked (names the path and the cause)."""
 
 
-def open_checkpoint(path: str | Path) -> Checkpoint:
+def open_checkpoint(path: str | Path, resumable: bool = False) -> Checkpoint:
     """A LAM checkpoint (a run directory's `last`, or a checkpoint directory); LamRunError naming what is wrong."""
-    return _open_checkpoint(path, "lam", "LAM", LamRunError)
+    return _open_checkpoint(path, "lam", "LAM", LamRunError, resumable)

@@ -368,7 +368,7 @@ def train_lam(lam: LamConfig | None, train: TrainConfig | None, data: str | Path
     """
     run_dir = Path(run_dir)
     check_run_dir(run_dir, resume, LamRunError)
-    checkpoint = open_checkpoint(run_dir) if resume else None
+    checkpoint = open_checkpoint(run_dir, resumable=True) if resume else None
     if checkpoint is not None:
         saved_lam = lam_config_from_mapping(checkpoint.config["lam"], where=f"{checkpoint.path} config")
         lam = lam or saved_lam

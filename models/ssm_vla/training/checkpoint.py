@@ -37,6 +37,8 @@ from ssm_vla.training.errors import RunError
 
 FILES = ("model.safetensors", "optimizer.safetensors", "optimizer.json", "rng.safetensors", "config.json",
          "trainer.json")
+# What inference needs: a checkpoint exported for deployment (a bundled policy) carries only these.
+WEIGHTS_FILES = ("model.safetensors", "config.json", "trainer.json")
 LAST = "last"
 CHECKPOINTS = "checkpoints"
 
@@ -140,12 +142,13 @@ def resolve_checkpoint(path: str | Path, what: str = "training", error: type[Run
 
 
 def open_checkpoint(path: str | Path, section: str, what: str | None = None,
-                    error: type[RunError] = RunError) -> Checkpoint:
+                    error: type[RunError] = RunError, resumable: bool = False) -> Checkpoint:
     """Read a checkpoint's JSON parts (tensors load on demand); every missing file is named. `section`: the
-    config key of the model family ("lam", "vla"); a checkpoint of another family is refused, naming both."""
+    config key of the model family ("lam", "vla"); a checkpoint of another family is refused, naming both.
+    `resumable`: training goes on from it, so the optimiser and RNG states must be there too."""
     what = what or section.upper()
     directory = resolve_checkpoint(path, what, error)
-    missing = [f for f in FILES if not (directory / f).exists()]
+    missing = [f for f in (FILES if resumable else WEIGHTS_FILES) if not (directory / f).exists()]
     if missing:
         raise error(f"{directory}: incomplete checkpoint, missing {', '.join(missing)}")
     config = _read_json(directory / "config.json", error)

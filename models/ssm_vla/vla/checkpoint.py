@@ -18,9 +18,9 @@ class VlaRunError(VlaError, RunError):
     """A VLA run directory or checkpoint that cannot be used as asked (names the path and the cause)."""
 
 
-def open_checkpoint(path: str | Path) -> Checkpoint:
+def open_checkpoint(path: str | Path, resumable: bool = False) -> Checkpoint:
     """A VLA checkpoint (a run directory's `last`, or a checkpoint directory); VlaRunError naming what is wrong."""
-    checkpoint = _open_checkpoint(path, "vla", "VLA", VlaRunError)
+    checkpoint = _open_checkpoint(path, "vla", "VLA", VlaRunError, resumable)
     if "deployment" not in checkpoint.config:
         raise VlaRunError(f"{checkpoint.path / 'config.json'}: no 'deployment' section (cameras, action space, "
                           "normalisation): not a complete VLA checkpoint")

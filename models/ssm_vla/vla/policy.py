@@ -32,6 +32,7 @@ from ssm_vla.vla.checkpoint import open_checkpoint
 from ssm_vla.vla.config import VlaConfig, VlaError, vla_config_from_mapping
 from ssm_vla.vla.data import encode_images, state_sha256
 from ssm_vla.vla.model import VlaModel
+from ssm_vla.vla.pretrained import resolve_policy
 from ssm_vla.vla.spec import DeploymentMismatchError, DeploymentSpec
 
 
@@ -76,12 +77,23 @@ def build_frozen_encoders(config: VlaConfig, image_options: Mapping[str, Any] | 
     return encoder, build_language_encoder(config.inputs.language_encoder)
 
 
+def _deployment_spec(checkpoint: Checkpoint) -> DeploymentSpec:
+    where = f"{checkpoint.path / 'config.json'} deployment"
+    return DeploymentSpec.from_mapping(checkpoint.config["deployment"], where=where)
+
+
+def read_deployment_spec(path: str | Path) -> DeploymentSpec:
+    """What a run, checkpoint or bundled policy (by name) expects of its deployment, without loading weights."""
+    return _deployment_spec(open_checkpoint(resolve_policy(path)))
+
+
 def load_vla(path: str | Path, device: str = "cpu") -> tuple[VlaModel, DeploymentSpec, Checkpoint]:
-    """The trained VlaModel (eval mode), its DeploymentSpec and Checkpoint, from a run or checkpoint directory."""
-    checkpoint = open_checkpoint(path)
+    """The trained VlaModel (eval mode), its DeploymentSpec and Checkpoint, from a run or checkpoint directory
+    (or a bundled policy's name)."""
+    checkpoint = open_checkpoint(resolve_policy(path))
     where = str(checkpoint.path / "config.json")
     config = vla_config_from_mapping(checkpoint.config["vla"], where=where)
-    spec = DeploymentSpec.from_mapping(checkpoint.config["deployment"], where=f"{where} deployment")
+    spec = _deployment_spec(checkpoint)
     model = VlaModel(config, spec.normalization, spec.action_dim)
     model.load_checkpoint_state(checkpoint.model_state(), saved_config=config, where=str(checkpoint.path))
     return model.to(device).eval(), spec, checkpoint

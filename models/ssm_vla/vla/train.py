@@ -407,7 +407,7 @@ def train_vla(vla: VlaConfig | None, train: TrainConfig | None, data: str | Path
     frozen parts to reuse instead of building them (tests)."""
     run_dir = Path(run_dir)
     check_run_dir(run_dir, resume, VlaRunError)
-    checkpoint = open_checkpoint(run_dir) if resume else None
+    checkpoint = open_checkpoint(run_dir, resumable=True) if resume else None
     if checkpoint is not None:
         vla = vla or vla_config_from_mapping(checkpoint.config["vla"], where=f"{checkpoint.path} config")
         try:

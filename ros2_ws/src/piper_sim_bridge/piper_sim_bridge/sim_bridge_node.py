@@ -19,6 +19,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 from geometry_msgs.msg import Pose, PoseStamped
@@ -37,7 +38,7 @@ from piper_sim_bridge.ros_conversions import episode_status, image_messages, pos
 from piper_sim_bridge.task_suite import load_suite
 from piper_sim_bridge.world import DEFAULT_CAMERAS, CameraConfig, JointTarget, PiperWorld, RenderError
 from ssm_vla.interface import DRIVER, STACK, camera_topic
-from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus
+from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, PolicyStatus
 from ssm_vla_msgs.srv import ResetEpisode
 from ssm_vla_policy.node_runtime import (
     ERROR,
@@ -82,6 +83,10 @@ class SimBridgeNode(Node):
                                 "Comma-separated streams lock-step waits for: joint_command (every tick), "
                                 "action_chunk (every camera frame). Empty: free-running."))
         self._wait_warn_s = declare(self, "lockstep_warn_after_s", 5.0, "Warn when a lock-step wait exceeds this (wall s).")
+        self._answer_latency_s = declare(
+            self, "lockstep_policy_latency_s", 0.0,
+            "Sim time a policy answer takes in lock-step: a frame's action chunk is awaited before sim time passes "
+            "frame time + this (0: before leaving the frame's tick). Less than one camera period.")
         camera_names = declare(self, "cameras", [c.name for c in DEFAULT_CAMERAS], "Cameras to render and publish.")
         width = declare(self, "camera_width", 128, "Camera image width in pixels.")
         height = declare(self, "camera_height", 128, "Camera image height in pixels.")
@@ -101,6 +106,11 @@ class SimBridgeNode(Node):
         if not 0 < camera_hz <= CONTROL_HZ or abs(CONTROL_HZ / camera_hz - round(CONTROL_HZ / camera_hz)) > 1e-9:
             raise NodeConfigError(f"camera_rate_hz must divide {CONTROL_HZ:g} Hz (e.g. 10, 20, 25, 40), got {camera_hz}")
         self._camera_every = round(CONTROL_HZ / camera_hz)
+        if not 0 <= self._answer_latency_s < 1.0 / camera_hz:
+            # A longer latency lets the next frame's answer overtake this one's at the barrier.
+            raise NodeConfigError(f"lockstep_policy_latency_s must be in [0, {1.0 / camera_hz:g}) s (one camera "
+                                  f"period), got {self._answer_latency_s}")
+        self._unanswered: deque[float] = deque()  # frame times whose action chunk lock-step still awaits
         defaults = {c.name: c for c in DEFAULT_CAMERAS}
         unknown = [n for n in camera_names if n not in defaults]
         if unknown:
@@ -119,6 +129,7 @@ class SimBridgeNode(Node):
         self._waiting_since: float | None = None
         self._rtf = 0.0
         self._sent: list = []  # (publisher, message) of the current tick, for lock-step re-sends
+        self._frame_sent: list = []  # ... and of the newest tick with camera frames
 
         self._clock_pub = self.create_publisher(Clock, "/clock", 10)
         self._state_pub = self.create_publisher(JointState, DRIVER.joint_states, 10)
@@ -136,6 +147,9 @@ class SimBridgeNode(Node):
         self.create_subscription(Bool, DRIVER.enable, self._on_enable, 10)
         self.create_subscription(ActionChunk, STACK.action_chunk,
                                  lambda m: self._barrier.note("action_chunk", to_seconds(m.header.stamp)), 10)
+        # A policy that replans every few frames passes over the others, and says so in its status.
+        self.create_subscription(PolicyStatus, STACK.policy_status,
+                                 lambda m: self._barrier.note("action_chunk", to_seconds(m.observation_stamp)), 10)
         self.create_service(ResetEpisode, STACK.reset_episode_service, self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
         self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._diagnostics.publish) if expert else None
@@ -216,6 +230,7 @@ class SimBridgeNode(Node):
         with self._lock:
             self._run = EpisodeRun(self._world, self._suite, spec)
             self._run.start()
+            self._unanswered.clear()  # frames of the last episode: the policy drops them
             self._episode_id += 1
             self._variant = variant
             if self._expert is not None:
@@ -252,11 +267,18 @@ class SimBridgeNode(Node):
                     if not self.context.ok():  # shutting down (SIGINT/SIGTERM): the loop ends with it
                         return
                     raise
+            if frame:
+                self._unanswered.append(now_s)
             for stream in self._wait_for:
                 if self._world.sim_time != now_s:  # a reset during the last wait: this tick is gone
                     break
-                if stream == "joint_command" or frame:
+                if stream == "joint_command":
                     self._await(stream, now_s)
+                    continue
+                while self._unanswered and self._unanswered[0] + self._answer_latency_s <= now_s + 1e-9:
+                    self._await(stream, self._unanswered.popleft())
+                    if self._world.sim_time != now_s:
+                        break
             with self._lock:
                 if self._world.sim_time == now_s:  # a reset may have moved time on meanwhile
                     self._world.step()
@@ -283,7 +305,9 @@ class SimBridgeNode(Node):
             if self._stop.is_set() or self._serve_requests():  # a reset moves time on: stop waiting
                 break
             with self._lock:
-                for publisher, message in self._sent:
+                # With a policy latency the awaited frame is an earlier tick's: send its images again too.
+                extra = self._frame_sent if stream == "action_chunk" and self._frame_sent is not self._sent else []
+                for publisher, message in [*extra, *self._sent]:
                     publisher.publish(message)
             if time.monotonic() - warned >= self._wait_warn_s:
                 warned = time.monotonic()
@@ -313,6 +337,8 @@ class SimBridgeNode(Node):
         for publisher, message in sent:
             publisher.publish(message)
         self._sent = sent
+        if frame:
+            self._frame_sent = sent
 
     # -- health ----------------------------------------------------------------------------------
     def _collect_diagnostics(self):

@@ -20,6 +20,10 @@ string instruction
 # Chunks published since start.
 uint64 chunks_published
 
+# Stamp of the newest Observation the node is done with: answered by a chunk, or passed over (not
+# due for a replan, paused, refused). A lock-step simulator waits for this or for the chunk.
+builtin_interfaces/Time observation_stamp
+
 # Seconds: wall time of the last inference, and age of the newest observation when it was used.
 float64 last_inference_s
 float64 observation_age_s

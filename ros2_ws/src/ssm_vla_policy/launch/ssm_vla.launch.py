@@ -28,6 +28,8 @@ def _parse(field: dataclasses.Field, text: str):
         return text.lower() == "true"
     if field.type in (int, "int"):
         return int(text)
+    if field.type in (float, "float"):
+        return float(text)
     return text
 
 

@@ -16,15 +16,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
-from std_msgs.msg import String
-
 from ssm_vla.interface import STACK
-from ssm_vla_msgs.msg import EpisodeStatus
-from ssm_vla_msgs.srv import ResetEpisode, StartRecording, StopRecording
+from ssm_vla_msgs.srv import StartRecording, StopRecording
+from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
 
 EXPERT_DIAGNOSTIC = "sim_bridge: expert"  # see piper_sim_bridge.expert_responder
 
@@ -57,108 +51,52 @@ class EpisodeOutcome:
     subtasks_done: list[bool] = field(default_factory=list)
 
 
-class CollectionError(RuntimeError):
-    """The graph cannot collect (a service missing, a refusal): the reason, for one line."""
+CollectionError = OperatorError  # the graph cannot collect: the reason, for one line
 
 
-class Collector:
+class Collector(GraphOperator):
     """Drives episodes through a running collection graph, from a node of its own."""
 
     def __init__(self, source: str, action_space: str, control_period_s: float, limits: CollectLimits | None = None,
                  stop: threading.Event | None = None):
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node: Node = rclpy.create_node("ssm_vla_collect", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self.source, self.action_space, self.control_period_s = source, action_space, control_period_s
         self.limits = limits or CollectLimits()
-        self.stop = stop or threading.Event()
-        self._status: EpisodeStatus | None = None
-        self._expert: DiagnosticStatus | None = None
-        self._reset = self.node.create_client(ResetEpisode, STACK.reset_episode_service)
+        super().__init__("ssm_vla_collect", self.limits.service_timeout_s, stop)
+        self.source, self.action_space, self.control_period_s = source, action_space, control_period_s
         self._start = self.node.create_client(StartRecording, STACK.start_recording_service)
         self._stop = self.node.create_client(StopRecording, STACK.stop_recording_service)
-        self._instruction = self.node.create_publisher(String, STACK.instruction, 10)
-        self.node.create_subscription(EpisodeStatus, STACK.episode_status, self._on_status, 50)
-        self.node.create_subscription(DiagnosticArray, STACK.diagnostics, self._on_diagnostics, 50)
-
-    def close(self) -> None:
-        self.executor.shutdown()
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-    # -- inputs -----------------------------------------------------------------------------------
-    def _on_status(self, msg: EpisodeStatus) -> None:
-        self._status = msg
-
-    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            if status.name == EXPERT_DIAGNOSTIC:
-                self._expert = status
 
     def _expert_state(self, episode_id: int) -> tuple[str, str]:
         """("running" | "finished" | "failed", message) of the expert for this episode."""
-        status = self._expert
+        status = self.diagnostics.get(EXPERT_DIAGNOSTIC)
         if status is None or {kv.key: kv.value for kv in status.values}.get("episode") != str(episode_id):
             return "running", ""
         if status.message.startswith("failed"):
             return "failed", status.message
         return ("finished" if status.message == "finished" else "running"), status.message
 
-    # -- plumbing ---------------------------------------------------------------------------------
-    def _spin(self, seconds: float) -> None:
-        self.executor.spin_once(timeout_sec=seconds)
-
-    def _call(self, client, request, what: str):
-        deadline = time.monotonic() + self.limits.service_timeout_s
-        while not client.service_is_ready():
-            if time.monotonic() > deadline or self.stop.is_set():
-                raise CollectionError(f"{what}: service {client.srv_name} is not available")
-            self._spin(0.1)
-        future = client.call_async(request)
-        while not future.done():
-            if time.monotonic() > deadline:
-                raise CollectionError(f"{what}: no answer from {client.srv_name} within "
-                                      f"{self.limits.service_timeout_s:.0f} s")
-            self._spin(0.05)
-        return future.result()
-
     def wait_until_ready(self, timeout_s: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        for client in (self._reset, self._start, self._stop):
-            while not client.service_is_ready():
-                if time.monotonic() > deadline or self.stop.is_set():
-                    raise CollectionError(f"the graph did not offer {client.srv_name} within {timeout_s:.0f} s")
-                self._spin(0.1)
-
-    def _say(self, text: str) -> None:
-        self._instruction.publish(String(data=text))
+        self.wait_for_services((self.reset_client, self._start, self._stop), timeout_s)
 
     # -- one episode ------------------------------------------------------------------------------
     def run(self, episode: PlannedEpisode, extra: dict | None = None) -> EpisodeOutcome:
         started = time.monotonic()
-        self._say("")  # no instruction of the previous episode leaks into this one
+        self.say("")  # no instruction of the previous episode leaks into this one
         start = StartRecording.Request(
             tasks=list(episode.tasks), instructions=list(episode.instructions), seed=episode.seed,
             variant=episode.variant, source=self.source, action_space=self.action_space,
             control_period_s=self.control_period_s, extra_json=json.dumps(extra or {}))
-        started_rec = self._call(self._start, start, "start recording")
+        started_rec = self.call(self._start, start, "start recording")
         if not started_rec.success:
             raise CollectionError(f"the recorder refused to start: {started_rec.message}")
         try:
-            reset = self._call(self._reset, ResetEpisode.Request(tasks=list(episode.tasks), seed=episode.seed,
-                                                                 variant=episode.variant), "reset")
-            if not reset.success:
-                raise CollectionError(f"the sim refused the episode: {reset.message}")
-            success, reason, status = self._watch(reset.status.episode_id, reset.status.instruction,
-                                                  len(episode.tasks), started)
+            first = self.reset(episode.tasks, episode.seed, episode.variant)
+            success, reason, status = self._watch(first.episode_id, first.instruction, len(episode.tasks), started)
         except BaseException:
-            self._call(self._stop, StopRecording.Request(outcome=StopRecording.Request.OUTCOME_FAILURE,
+            self.call(self._stop, StopRecording.Request(outcome=StopRecording.Request.OUTCOME_FAILURE,
                                                          failure_reason="collection interrupted"), "stop recording")
             raise
         outcome = StopRecording.Request.OUTCOME_SUCCESS if success else StopRecording.Request.OUTCOME_FAILURE
-        stopped = self._call(self._stop, StopRecording.Request(outcome=outcome, failure_reason=reason),
+        stopped = self.call(self._stop, StopRecording.Request(outcome=outcome, failure_reason=reason),
                              "stop recording")
         if not stopped.success:
             raise CollectionError(f"the recorder could not close the bag: {stopped.message}")
@@ -167,21 +105,21 @@ class Collector:
                               list(status.subtask_done) if status else [])
 
     def _watch(self, episode_id: int, instruction: str, n_tasks: int, started: float):
-        self._say(instruction)
+        self.say(instruction)
         said = instruction
         sim_limit = self.limits.sim_s_per_task * n_tasks
         wall_limit = self.limits.wall_s_per_task * n_tasks
         success_at: float | None = None
         status = None
         while True:
-            self._spin(0.05)
+            self.spin(0.05)
             if self.stop.is_set():
                 raise KeyboardInterrupt
-            if self._status is not None and self._status.episode_id == episode_id:
-                status = self._status
+            if self.status is not None and self.status.episode_id == episode_id:
+                status = self.status
                 if status.instruction and status.instruction != said:  # the next subtask of a chain
                     said = status.instruction
-                    self._say(said)
+                    self.say(said)
                 if status.success and success_at is None:
                     success_at = status.elapsed_s
                 if success_at is not None and status.elapsed_s >= success_at + self.limits.tail_s:

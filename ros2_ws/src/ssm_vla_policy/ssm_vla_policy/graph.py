@@ -67,6 +67,13 @@ class GraphOptions:
     # Side of the square frames camera_ingest publishes (px); 0 = camera_ingest's own default. A policy
     # checkpoint states the size it was trained on, so collection and evaluation pass it here.
     camera_size: int = 0
+    # sim lock-step only: sim seconds one inference costs. The chunk of a frame is published (and awaited by
+    # the bridge) this long after the frame, whatever the machine: 50 ms is the tiny policy's measured p99 on
+    # a 2-core CPU (30 ms, docs/BENCHMARKS.md) with margin, rounded to the 5 ms tick; less than a camera period.
+    policy_latency_s: float = 0.05
+    replan_every: int = 0  # observations between inferences; 0: the checkpoint's default (half its chunk)
+    publish_visual_cot: bool = False
+    policy_threads: int = 0  # torch threads of the policy; 0: torch's default
 
 
 def build_graph(options: GraphOptions | None = None) -> Graph:
@@ -90,6 +97,8 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
             # (when there is a policy that answers: no checkpoint means no actions).
             answers = options.expert_policy or bool(options.checkpoint)
             bridge["lockstep_wait_for"] = "joint_command,action_chunk" if answers else "joint_command"
+            if options.checkpoint and not options.expert_policy:
+                bridge["lockstep_policy_latency_s"] = options.policy_latency_s
         if options.expert_policy:
             bridge.update(expert_policy=True, expert_action_space=options.action_space)
         nodes.append(NodeSpec("piper_sim_bridge", "sim_bridge", "piper_sim_bridge", bridge))
@@ -115,15 +124,14 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         recorder = {"output_dir": options.bag_dir, "compression": options.bag_compression, **sim_time}
         nodes.append(NodeSpec("ssm_vla_policy", "recorder", "recorder", recorder))
     if not options.expert_policy:
-        nodes.append(
-            NodeSpec(
-                "ssm_vla_policy",
-                "policy_node",
-                "policy",
-                {"checkpoint": options.checkpoint, "device": options.device, "instruction": options.instruction,
-                 **sim_time},
-            )
-        )
+        policy = {"checkpoint": options.checkpoint, "device": options.device, "instruction": options.instruction,
+                  "replan_every": options.replan_every, "publish_visual_cot": options.publish_visual_cot,
+                  "threads": options.policy_threads, **sim_time}
+        if options.camera_size:
+            policy["camera_size"] = options.camera_size  # what camera_ingest publishes, checked against the checkpoint
+        if lockstep and options.checkpoint:
+            policy["lockstep_latency_s"] = options.policy_latency_s
+        nodes.append(NodeSpec("ssm_vla_policy", "policy_node", "policy", policy))
     return Graph(options.profile, tuple(nodes))
 
 

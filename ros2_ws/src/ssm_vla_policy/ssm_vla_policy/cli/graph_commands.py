@@ -24,8 +24,8 @@ def _add_graph_options(parser: argparse.ArgumentParser, default_profile: str = "
             parser.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=default)
         elif f.name == "profile":
             parser.add_argument(flag, dest=f.name, choices=PROFILES, default=default, help="which graph to start")
-        elif isinstance(default, int):
-            parser.add_argument(flag, dest=f.name, type=int, default=default, help=f"(default: {default!r})")
+        elif isinstance(default, (int, float)):
+            parser.add_argument(flag, dest=f.name, type=type(default), default=default, help=f"(default: {default!r})")
         else:
             parser.add_argument(flag, dest=f.name, default=default, help=f"(default: {default!r})")
 

@@ -11,9 +11,9 @@ from ssm_vla_policy.cli import (
     collect_command,
     dataset_commands,
     doctor,
+    eval_command,
     graph_commands,
     lam_commands,
-    pending,
     sim_commands,
     train_commands,
     vla_commands,
@@ -21,7 +21,7 @@ from ssm_vla_policy.cli import (
 from ssm_vla_policy.cli.output import CliError, CommandResult, json_stdout, write_json
 
 _MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, train_commands,
-            lam_commands, vla_commands, pending)
+            lam_commands, vla_commands, eval_command)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -83,6 +83,17 @@ def _validate(args: argparse.Namespace) -> CommandResult:
     return CommandResult({"ok": True, **figures}, "\n".join(lines))
 
 
+def _export(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla.vla.pretrained import export_policy
+
+    with _reported():
+        out = export_policy(args.ckpt, args.out)
+    size = sum(f.stat().st_size for f in out.iterdir())
+    return CommandResult({"ok": True, "out": str(out), "bytes": size},
+                         f"exported {args.ckpt} for inference into {out} ({size / 1e6:.1f} MB: config.json, "
+                         "model.safetensors, trainer.json)")
+
+
 def add_train_parser(models: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     parser = add_train_command(
         models, common, "vla", help="train SSM-VLA (or the ACT baseline) on a dataset with an F-LAM's tokens",
@@ -121,3 +132,11 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                     "a dataset's validation (or training) split: every window, or --windows of them spread evenly.")
     val.add_argument("--windows", type=int, default=0, help="windows to evaluate, spread over the split (0 = all)")
     val.set_defaults(handler=_validate)
+    export = commands.add_parser(
+        "export", parents=[common], help="a run's weights and config alone, for deployment or bundling",
+        description="Copy a VLA checkpoint's weights, config and deployment spec into a new directory without the "
+                    "optimiser and RNG state: what the policy node and `ssm-vla eval` load (models/pretrained/NAME "
+                    "for a bundled policy).")
+    export.add_argument("--ckpt", required=True, help="VLA run directory or checkpoint directory")
+    export.add_argument("--out", required=True, help="new directory")
+    export.set_defaults(handler=_export)

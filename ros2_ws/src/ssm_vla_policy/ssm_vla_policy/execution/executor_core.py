@@ -73,6 +73,8 @@ class Counters:
     chunks_rejected: int = 0
     holds: int = 0
     watchdog_trips: int = 0
+    # Holds because the last chunk ran out before the next one came: the policy was late.
+    late_chunk_holds: int = 0
     by_rule: dict[str, int] = field(default_factory=dict)
     last_rejection: str = ""
 
@@ -185,6 +187,7 @@ class ExecutorCore:
             chunk_stale = self.safety.chunk_watchdog.check(now_s)
             if chunk_stale is not None or self.aggregator is None or self.aggregator.expired(now_s):
                 self.counters.watchdog_trips += chunk_stale is not None
+                self.counters.late_chunk_holds += chunk_stale is None and self.aggregator is not None
                 self._stop(State.HOLDING)
                 reason = chunk_stale.detail if chunk_stale else "chunk finished"
                 if chunk_stale:

@@ -247,6 +247,7 @@ class ExecutorNode(Node):
             diagnostic_status(WARN if counters.by_rule else OK, "executor: safety",
                               "limits hit" if counters.by_rule else "no limit hit",
                               {"holds": counters.holds, "watchdog_trips": counters.watchdog_trips,
+                               "late_chunk_holds": counters.late_chunk_holds,
                                **{f"rule_{k}": v for k, v in counters.by_rule.items()}}),
         ]
 

@@ -1,0 +1,239 @@
+"""`ssm-vla eval`: closed-loop success of a policy in the sim, CALVIN style, on the real node graph."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla_policy.graph import GraphOptions, build_graph
+
+DEFAULT_SEED = 100_000  # far from every collection seed (A: 0.., B: 1000.., C: 2000..): no start seen in training
+
+
+def _instructions(path: str | None) -> dict[str, list[str]] | None:
+    if not path:
+        return None
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise CliError(f"{path}: cannot read instructions: {exc}", exit_code=2) from None
+    if not isinstance(data, dict) or not all(isinstance(v, list) and v and all(isinstance(s, str) and s.strip()
+                                                                               for s in v) for v in data.values()):
+        raise CliError(f"{path}: expected a mapping task_name: [instruction, ...] with non-empty lists of text",
+                       exit_code=2)
+    return {str(k): [s.strip() for s in v] for k, v in data.items()}
+
+
+CHAINS_FILE = "chains.jsonl"  # one finished chain per line, appended as they finish: a rerun goes on from there
+RUN_FILE = "eval_run.json"  # what the chains in CHAINS_FILE were run with
+
+
+def _run_identity(args: argparse.Namespace) -> dict:
+    """Everything a chain's outcome depends on besides its seed and tasks; a resumed run must match it."""
+    return {"policy": args.policy, "checkpoint": args.checkpoint_path, "variant": args.variant,
+            "timing": args.timing, "latency_s": args.latency, "replan_every": args.replan_every,
+            "time_limit_s": args.time_limit, "instructions": _instructions(args.instructions)}
+
+
+def _chain_record(chain) -> dict:
+    return {"seed": chain.seed, "tasks": list(chain.tasks), "completed": chain.completed, "wall_s": chain.wall_s,
+            "subtasks": [vars(s) for s in chain.subtasks]}
+
+
+def _resume(out: Path, identity: dict) -> dict:
+    """Chains already done in `out` by a run with the same identity, keyed by (seed, tasks)."""
+    from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
+
+    out.mkdir(parents=True, exist_ok=True)
+    run_file = out / RUN_FILE
+    if run_file.exists():
+        before = json.loads(run_file.read_text(encoding="utf-8"))
+        changed = [f"{k}: {before.get(k)!r} there, {identity[k]!r} now" for k in identity if before.get(k) != identity[k]]
+        if changed:
+            raise CliError(f"{out} holds an evaluation run with other settings ({'; '.join(changed)}); use another "
+                           "--out", exit_code=2)
+    else:
+        run_file.write_text(json.dumps(identity, indent=1), encoding="utf-8")
+    done = {}
+    path = out / CHAINS_FILE
+    if path.exists():
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            try:
+                record = json.loads(line)
+                chain = ChainResult(int(record["seed"]), tuple(record["tasks"]),
+                                    [SubtaskResult(**s) for s in record["subtasks"]], float(record["wall_s"]))
+            except (ValueError, KeyError, TypeError):
+                continue  # a line cut short by a kill: that chain runs again
+            done[(chain.seed, chain.tasks)] = chain
+    return done
+
+
+def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
+    expert = args.policy == "expert"
+    return GraphOptions(profile="sim", timing_mode=args.timing, scene_variant=args.variant,
+                        expert_policy=expert, checkpoint="" if expert else args.checkpoint_path,
+                        device=args.device, camera_size=camera_size, policy_latency_s=args.latency,
+                        replan_every=args.replan_every, policy_threads=args.threads)
+
+
+def _handler(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla_policy.evaluation import EvalLimits, Evaluator, plan_chains
+
+    if args.chains < 1 or args.chain_length < 1:
+        raise CliError("--chains and --chain-length must be at least 1", exit_code=2)
+    camera_size = 0
+    args.checkpoint_path = ""
+    if args.policy == "model":
+        from ssm_vla.vla.config import VlaError
+        from ssm_vla.vla.policy import read_deployment_spec
+        from ssm_vla.vla.pretrained import resolve_policy
+
+        try:
+            args.checkpoint_path = str(resolve_policy(args.checkpoint).resolve())
+            spec = read_deployment_spec(args.checkpoint_path)
+        except VlaError as exc:
+            raise CliError(str(exc), exit_code=2) from None
+        camera_size = spec.camera_size[spec.cameras[0]][0]  # camera_ingest publishes what the policy was trained on
+    else:
+        camera_size = args.camera_size
+    # the checkpoint first: planning imports the sim (pybullet says hello on stderr)
+    tasks = [t for t in (args.tasks or "").split(",") if t]
+    try:
+        chains = plan_chains(args.chains, args.chain_length, args.variant, args.seed, tasks,
+                             _instructions(args.instructions))
+    except (KeyError, ValueError) as exc:
+        raise CliError(str(exc.args[0]) if exc.args else str(exc), exit_code=2) from None
+    out = Path(args.out) if args.out else None
+    previous = _resume(out, _run_identity(args)) if out is not None else {}
+    todo = [c for c in chains if (c.seed, c.tasks) not in previous]
+    graph = build_graph(_graph_options(args, camera_size))
+
+    from tqdm import tqdm
+
+    from ssm_vla_policy.eval_results import summary
+    from ssm_vla_policy.graph_operator import OperatorError
+    from ssm_vla_policy.launcher import supervisor_for
+
+    run_dir = Path(tempfile.mkdtemp(prefix="ssm-vla-eval-")) if out is None else out / "run"
+    supervisor = supervisor_for(graph, run_dir, echo=sys.stderr if args.verbose else None)
+    stop = threading.Event()
+    done: list = []
+    state: dict = {}
+    started = time.monotonic()
+
+    def operate() -> None:
+        evaluator = Evaluator(EvalLimits(sim_s_per_subtask=args.time_limit), stop=stop, policy=args.policy == "model")
+        bar = tqdm(total=len(chains), unit="chain", desc="eval", file=sys.stderr, disable=args.json)
+        try:
+            done.extend(previous[(c.seed, c.tasks)] for c in chains if (c.seed, c.tasks) in previous)
+            bar.update(len(done))
+            evaluator.wait_until_ready()
+            for chain in todo:
+                result = evaluator.run(chain)
+                done.append(result)
+                if out is not None:
+                    with (out / CHAINS_FILE).open("a", encoding="utf-8") as f:
+                        f.write(json.dumps(_chain_record(result)) + "\n")
+                bar.update(1)
+                bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
+        except OperatorError as exc:
+            state["error"] = str(exc)
+        except KeyboardInterrupt:
+            state["error"] = "interrupted"
+        finally:
+            bar.close()
+            state["figures"] = evaluator.figures
+            evaluator.close()
+            supervisor.request_stop()
+
+    worker = threading.Thread(target=operate, name="eval", daemon=True)
+    try:
+        supervisor.start()
+    except LookupError as exc:
+        raise CliError(str(exc)) from None
+    worker.start()
+    run = supervisor.run()
+    stop.set()
+    worker.join(30)
+    if not run.ok and "error" not in state:
+        state["error"] = run.exits[0].describe().splitlines()[0]
+    figures = state.get("figures")
+    report = {
+        "ok": "error" not in state and len(done) == len(chains),
+        **summary(done, args.chain_length),
+        "planned": len(chains), "variant": args.variant, "seed": args.seed,
+        "policy": args.policy, "checkpoint": args.checkpoint_path or None,
+        "timing": args.timing, "policy_latency_s": args.latency if args.policy == "model" else None,
+        "time_limit_s": args.time_limit,
+        **(figures.latency() if figures else {}),
+        "late_chunk_holds": figures.late_chunk_holds if figures else None,
+        "executor_holds": figures.holds if figures else None,
+        "wall_s": round(time.monotonic() - started, 1),
+        "resumed_chains": len(previous),
+        "chain_results": [_chain_record(c) for c in done],
+        "logs": str(supervisor.log_dir),
+        **{k: v for k, v in state.items() if k == "error"},
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    lines = [f"{len(done)}/{len(chains)} chains on variant {args.variant} (seeds {args.seed}..{args.seed + len(chains) - 1}"
+             f", {args.policy}{': ' + args.checkpoint_path if args.checkpoint_path else ''}): average length "
+             f"{report['avg_len']:.2f} of {args.chain_length}",
+             "  success after 1..k: " + ", ".join(f"{r:.2f}" for r in report["success_after"])]
+    lines += [f"  {task:<28} {t['successes']}/{t['episodes']} ({t['success']:.2f})"
+              for task, t in report["per_task"].items()]
+    if figures and figures.chunk_latency_ms:
+        lines.append(f"  policy latency (observation -> chunk) p50 {report['latency_p50_ms']:.1f} ms, p99 "
+                     f"{report['latency_p99_ms']:.1f} ms over {report['chunks']} chunks; executor holds for a late "
+                     f"chunk: {report['late_chunk_holds']}")
+    if out is not None:
+        lines.append(f"  results: {out / 'eval.json'}")
+    if "error" in state:
+        lines.append(f"stopped early: {state['error']} (logs: {supervisor.log_dir})")
+    return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
+
+
+def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    from ssm_vla.vla.pretrained import DEFAULT_POLICY
+
+    parser = subparsers.add_parser(
+        "eval", parents=[common], help="closed-loop success of a policy in the sim (CALVIN-style chains)",
+        description="Run the sim graph (bridge, camera ingest, executor, policy node) in lock-step and score the "
+                    "policy on chains of tasks: success after 1..k tasks in a row, average chain length, per-task "
+                    "success. --chain-length 1 --tasks T,... gives single-task rates (--chains episodes of each).")
+    parser.add_argument("--checkpoint", default=DEFAULT_POLICY,
+                        help=f"VLA run/checkpoint directory or bundled policy name (default {DEFAULT_POLICY})")
+    parser.add_argument("--policy", choices=["model", "expert"], default="model",
+                        help="'expert': the bridge's scripted expert through the same harness (its own check)")
+    parser.add_argument("--variant", default="D", help="scene variant (default D, the unseen one)")
+    parser.add_argument("--chains", type=int, default=10, help="chains (or, with --tasks, episodes per task)")
+    parser.add_argument("--chain-length", type=int, default=5)
+    parser.add_argument("--tasks", help="comma-separated tasks, with --chain-length 1")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"seed of the first chain (default "
+                                                                      f"{DEFAULT_SEED}); the next ones count up")
+    parser.add_argument("--instructions", help="YAML task_name: [instruction, ...] replacing the suite's phrasings")
+    parser.add_argument("--time-limit", type=float, default=20.0,
+                        help="sim seconds per subtask before it fails (default 20: the expert needs at most 9.3 in "
+                             "chains, 6.1 alone)")
+    parser.add_argument("--timing", choices=["lockstep", "realtime"], default="lockstep",
+                        help="lockstep (default: the sim waits; results do not depend on the machine) or realtime")
+    parser.add_argument("--latency", type=float, default=GraphOptions.policy_latency_s,
+                        help=f"lock-step: sim seconds one inference costs (default {GraphOptions.policy_latency_s})")
+    parser.add_argument("--replan-every", type=int, default=0, help="observations between inferences (0: the "
+                                                                    "checkpoint's default)")
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads of the policy (0: torch's default)")
+    parser.add_argument("--camera-size", type=int, default=128, help="expert only: frame size camera_ingest publishes")
+    parser.add_argument("--out", help="directory for eval.json, chains.jsonl (finished chains: a rerun with the same "
+                                      "--out goes on from them) and the graph's logs")
+    parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
+    parser.set_defaults(handler=_handler)

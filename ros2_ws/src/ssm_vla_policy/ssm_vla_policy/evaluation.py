@@ -1,0 +1,166 @@
+"""Closed-loop evaluation in the sim: the CALVIN protocol on our task suite, through the real node graph.
+
+The graph (started by `ssm-vla eval`): sim bridge in lock-step, camera ingest, executor, and the policy
+node (or the bridge's scripted expert, the harness's own check). This module is the operator: per chain
+it resets the sim to the chain's seeded start, tells the policy each subtask's instruction, and watches
+the bridge's episode status. A subtask succeeds when the suite's predicate holds (the bridge judges, and
+starts the next subtask from the scene as it is); it fails when its time limit (sim seconds since it
+started) passes, and the chain ends there.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ssm_vla.interface import STACK
+from ssm_vla_msgs.msg import ActionChunk, PolicyStatus
+from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
+from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
+
+EXECUTOR_SAFETY = "executor: safety"  # diagnostics status with the executor's hold counters
+
+
+@dataclass(frozen=True)
+class PlannedChain:
+    tasks: tuple[str, ...]
+    seed: int
+    variant: str
+    instructions: tuple[str, ...]  # what the policy is told, one per subtask
+
+
+@dataclass(frozen=True)
+class EvalLimits:
+    sim_s_per_subtask: float = 20.0  # the expert needs at most 9.3 s of sim time per subtask in chains
+    wall_s_per_subtask: float = 300.0  # lock-step with a policy runs at about 0.5-1x real time on 2 cores
+    service_timeout_s: float = 30.0
+
+
+def plan_chains(count: int, chain_length: int, variant: str, seed: int, tasks: Sequence[str] = (),
+                instructions: Mapping[str, Sequence[str]] | None = None) -> list[PlannedChain]:
+    """The chains to run. chain_length 1 with `tasks`: `count` episodes of each task (single-task rates).
+    Otherwise `count` chains drawn with the suite's fact rules. Seeds count up from `seed`; `instructions`
+    ({task: [phrasing, ...]}) replaces the suite's templates (one is drawn per subtask from the seed)."""
+    from piper_sim_bridge.episodes import plan_episode
+    from piper_sim_bridge.task_suite import load_suite
+
+    suite = load_suite()
+    if tasks and chain_length != 1:
+        raise ValueError("--tasks picks single tasks: use it with --chain-length 1")
+    unknown = [t for t in tasks if t not in suite.tasks]
+    if unknown:
+        raise ValueError(f"unknown task(s) {unknown}; the suite has {', '.join(suite.tasks)}")
+    missing = [t for t in (instructions or {}) if t not in suite.tasks]
+    if missing:
+        raise ValueError(f"instructions for unknown task(s) {missing}; the suite has {', '.join(suite.tasks)}")
+    wanted = [[t] for _ in range(count) for t in tasks] if tasks else [[] for _ in range(count)]
+    chains = []
+    for i, chain_tasks in enumerate(wanted):
+        spec = plan_episode(suite, chain_tasks, seed + i, variant, chain_length)
+        said = list(spec.instructions)
+        if instructions:
+            rng = np.random.default_rng([seed + i, 7])
+            said = [str(rng.choice(list(instructions[t]))) if t in instructions else s
+                    for t, s in zip(spec.tasks, said)]
+        chains.append(PlannedChain(spec.tasks, seed + i, variant, tuple(said)))
+    return chains
+
+
+@dataclass
+class RunFigures:
+    """What the harness measured of the graph while it ran (beyond success)."""
+
+    chunk_latency_ms: list[float] = field(default_factory=list)  # observation -> chunk ready, per chunk
+    late_chunk_holds: int = 0
+    holds: int = 0
+
+    def latency(self) -> dict:
+        if not self.chunk_latency_ms:
+            return {"latency_p50_ms": None, "latency_p99_ms": None, "chunks": 0}
+        values = np.array(self.chunk_latency_ms)
+        return {"latency_p50_ms": round(float(np.percentile(values, 50)), 2),
+                "latency_p99_ms": round(float(np.percentile(values, 99)), 2), "chunks": len(values)}
+
+
+class Evaluator(GraphOperator):
+    def __init__(self, limits: EvalLimits | None = None, stop: threading.Event | None = None, policy: bool = True):
+        self.limits = limits or EvalLimits()
+        super().__init__("ssm_vla_eval", self.limits.service_timeout_s, stop)
+        self.figures = RunFigures()
+        self._counting = False
+        self._wait_for_policy = policy
+        self.policy_status: PolicyStatus | None = None
+        self.node.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, 50)
+        self.node.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, 50)
+
+    def _on_policy_status(self, msg: PolicyStatus) -> None:
+        self.policy_status = msg
+
+    def _on_chunk(self, msg: ActionChunk) -> None:
+        if self._counting:
+            self.figures.chunk_latency_ms.append(1e3 * sum(t.duration_s for t in msg.timing))
+
+    def _counter(self, key: str) -> int:
+        return int(self.diagnostic_value(EXECUTOR_SAFETY, key, "0") or 0)
+
+    def wait_until_ready(self, timeout_s: float = 120.0) -> None:
+        """The sim's reset service, and the policy loaded (its first episode must not start before)."""
+        deadline = time.monotonic() + timeout_s
+        self.wait_for_services((self.reset_client,), timeout_s)
+        ready = (PolicyStatus.STATE_READY, PolicyStatus.STATE_RUNNING)
+        while self._wait_for_policy and (self.policy_status is None or self.policy_status.state not in ready):
+            if self.policy_status is not None and self.policy_status.state == PolicyStatus.STATE_ERROR:
+                raise OperatorError(f"the policy node cannot run: {self.policy_status.message}")
+            if time.monotonic() > deadline or self.stop.is_set():
+                raise OperatorError(f"the policy node was not ready within {timeout_s:.0f} s")
+            self.spin(0.1)
+
+    def run(self, chain: PlannedChain, on_subtask: Callable[[SubtaskResult], None] = lambda _: None) -> ChainResult:
+        started = time.monotonic()
+        result = ChainResult(chain.seed, chain.tasks)
+        self.say("")  # nothing of the last chain's instruction carries over
+        first = self.reset(chain.tasks, chain.seed, chain.variant)
+        episode = first.episode_id
+        late0, holds0 = self._counter("late_chunk_holds"), self._counter("holds")
+        self._counting = True
+        try:
+            current, subtask_start = 0, float(first.elapsed_s)
+            self.say(chain.instructions[0])
+            while current < len(chain.tasks):
+                self.spin(0.05)
+                if self.stop.is_set():
+                    raise KeyboardInterrupt
+                status = self.status
+                if status is None or status.episode_id != episode:
+                    continue
+                while current < min(int(status.current_subtask), len(chain.tasks)):  # done, the bridge moved on
+                    sub = SubtaskResult(chain.tasks[current], chain.instructions[current], True,
+                                        round(status.elapsed_s - subtask_start, 3))
+                    result.subtasks.append(sub)
+                    on_subtask(sub)
+                    current, subtask_start = current + 1, float(status.elapsed_s)
+                    if current < len(chain.tasks):
+                        self.say(chain.instructions[current])
+                if current >= len(chain.tasks):
+                    break
+                if status.elapsed_s - subtask_start > self.limits.sim_s_per_subtask:
+                    sub = SubtaskResult(chain.tasks[current], chain.instructions[current], False,
+                                        round(status.elapsed_s - subtask_start, 3))
+                    result.subtasks.append(sub)
+                    on_subtask(sub)
+                    break
+                if time.monotonic() - started > self.limits.wall_s_per_subtask * len(chain.tasks):
+                    raise OperatorError(f"chain seed {chain.seed}: not done after "
+                                        f"{self.limits.wall_s_per_subtask * len(chain.tasks):.0f} s of wall time "
+                                        "(is the graph stuck?)")
+        finally:
+            self._counting = False
+        self.spin(0.05)
+        self.figures.late_chunk_holds += max(0, self._counter("late_chunk_holds") - late0)
+        self.figures.holds += max(0, self._counter("holds") - holds0)
+        result.wall_s = round(time.monotonic() - started, 2)
+        return result

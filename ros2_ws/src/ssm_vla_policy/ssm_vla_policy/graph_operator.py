@@ -1,0 +1,89 @@
+"""What drives a running sim graph from outside: a node of its own, service calls with deadlines, the
+instruction topic, the newest episode status and diagnostics. Collection and evaluation both build on it."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from ssm_vla.interface import STACK
+from ssm_vla_msgs.msg import EpisodeStatus
+from ssm_vla_msgs.srv import ResetEpisode
+
+
+class OperatorError(RuntimeError):
+    """The graph cannot do what was asked (a service missing, a refusal): the reason, for one line."""
+
+
+class GraphOperator:
+    def __init__(self, name: str, service_timeout_s: float = 30.0, stop: threading.Event | None = None):
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node: Node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.service_timeout_s = service_timeout_s
+        self.stop = stop or threading.Event()
+        self.status: EpisodeStatus | None = None
+        self.diagnostics: dict[str, DiagnosticStatus] = {}  # newest status by name
+        self.reset_client = self.node.create_client(ResetEpisode, STACK.reset_episode_service)
+        self._instruction = self.node.create_publisher(String, STACK.instruction, 10)
+        self.node.create_subscription(EpisodeStatus, STACK.episode_status, self._on_status, 50)
+        self.node.create_subscription(DiagnosticArray, STACK.diagnostics, self._on_diagnostics, 50)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def _on_status(self, msg: EpisodeStatus) -> None:
+        self.status = msg
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            self.diagnostics[status.name] = status
+
+    def diagnostic_value(self, name: str, key: str, default: str = "") -> str:
+        status = self.diagnostics.get(name)
+        return {kv.key: kv.value for kv in status.values}.get(key, default) if status else default
+
+    def spin(self, seconds: float) -> None:
+        self.executor.spin_once(timeout_sec=seconds)
+
+    def call(self, client, request, what: str):
+        deadline = time.monotonic() + self.service_timeout_s
+        while not client.service_is_ready():
+            if time.monotonic() > deadline or self.stop.is_set():
+                raise OperatorError(f"{what}: service {client.srv_name} is not available")
+            self.spin(0.1)
+        future = client.call_async(request)
+        while not future.done():
+            if time.monotonic() > deadline:
+                raise OperatorError(f"{what}: no answer from {client.srv_name} within {self.service_timeout_s:.0f} s")
+            self.spin(0.05)
+        return future.result()
+
+    def wait_for_services(self, clients, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        for client in clients:
+            while not client.service_is_ready():
+                if time.monotonic() > deadline or self.stop.is_set():
+                    raise OperatorError(f"the graph did not offer {client.srv_name} within {timeout_s:.0f} s")
+                self.spin(0.1)
+
+    def say(self, text: str) -> None:
+        self._instruction.publish(String(data=text))
+
+    def reset(self, tasks, seed: int, variant: str):
+        """Start an episode; its first EpisodeStatus (OperatorError if the sim refuses)."""
+        reset = self.call(self.reset_client, ResetEpisode.Request(tasks=list(tasks), seed=seed, variant=variant),
+                          "reset")
+        if not reset.success:
+            raise OperatorError(f"the sim refused the episode: {reset.message}")
+        return reset.status
