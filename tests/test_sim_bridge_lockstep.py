@@ -6,12 +6,14 @@ import time
 
 import pytest
 from sensor_msgs.msg import JointState
+from ssm_vla_msgs.msg import PolicyStatus
 from ssm_vla_msgs.srv import ResetEpisode
 
 from ros_helpers import spin_until
 from bridge_helpers import Watch, stamp_of, start_bridge
 
 pytestmark = pytest.mark.ros
+SCENE = "cameras/scene/color/image_raw"
 
 
 def test_lock_step_time_advances_only_when_the_awaited_command_arrives(processes, ros_node):
@@ -45,6 +47,24 @@ def test_a_reset_while_lock_step_waits_moves_on_to_the_new_episode(processes, ro
     assert spin_until(ros_node, lambda: stamp_of(watch.states[-1]) > stuck, 10)
 
 
+def test_with_a_policy_latency_a_frame_is_awaited_that_long_after_it_and_a_status_answers_it(processes, ros_node):
+    # The policy's inference costs 50 ms of sim time: sim time runs on to frame + 50 ms, then waits for the
+    # frame's answer; a policy passing over a frame answers with PolicyStatus.observation_stamp.
+    start_bridge(processes, "latency_bridge", timing_mode="lockstep", lockstep_wait_for="action_chunk",
+                 lockstep_policy_latency_s=0.05, start_enabled=True)
+    watch = Watch(ros_node)
+    status = ros_node.create_publisher(PolicyStatus, "policy_status", 10)
+    assert spin_until(ros_node, lambda: bool(watch.images[SCENE]), 40)
+    for _ in range(3):
+        frame = watch.images[SCENE][-1]
+        assert spin_until(ros_node, lambda f=frame: watch.clocks and watch.clocks[-1] >= stamp_of(f) + 0.05 - 1e-6, 10)
+        watch.spin(0.5)
+        assert watch.clocks[-1] == pytest.approx(stamp_of(frame) + 0.05, abs=1e-6)  # waits there for the answer
+        status.publish(PolicyStatus(observation_stamp=frame.header.stamp))
+        assert spin_until(ros_node, lambda f=frame: stamp_of(watch.images[SCENE][-1]) > stamp_of(f), 10)
+        assert stamp_of(watch.images[SCENE][-1]) == pytest.approx(stamp_of(frame) + 0.1, abs=1e-6)
+
+
 def test_free_running_lock_step_moves_sim_time_on_by_itself(processes, ros_node):
     start_bridge(processes, "free_bridge", timing_mode="lockstep")
     watch = Watch(ros_node)
@@ -59,6 +79,7 @@ def test_free_running_lock_step_moves_sim_time_on_by_itself(processes, ros_node)
     ("timing_mode", "fast", "timing_mode must be 'realtime' or 'lockstep'"),
     ("lockstep_wait_for", "policy", "lockstep_wait_for: unknown stream(s) ['policy']"),
     ("camera_rate_hz", "7.0", "camera_rate_hz must divide 200 Hz"),
+    ("lockstep_policy_latency_s", "0.1", "lockstep_policy_latency_s must be in [0, 0.1) s"),
     ("episode_tasks", "fly_away", "first episode: unknown task 'fly_away'"),
 ])
 def test_a_bridge_with_bad_parameters_exits_with_a_one_line_reason(processes, parameter, value, reason):

@@ -17,9 +17,6 @@ from lam_helpers import frozen_parts, single_thread
 from safetensors.numpy import load_file as load_numpy
 from safetensors.numpy import save_file as save_numpy
 from safetensors.torch import load_file
-from ssm_vla.data.dataset import DatasetConfig, build_dataset, find_bags
-from ssm_vla.lam.train import resolve_run_config as lam_run_config
-from ssm_vla.lam.train import train_lam
 from ssm_vla.vla import (
     DeploymentMismatchError,
     Frame,
@@ -31,53 +28,25 @@ from ssm_vla.vla import (
 )
 from ssm_vla.vla.checkpoint import VlaRunError
 from ssm_vla.vla.data import VlaDataError
-from ssm_vla.vla.train import resolve_run_config, train_vla
 from ssm_vla.vla.visualize import visualize
-from synthetic_bags import Recipe, write_episode
-from vla_helpers import SMALL_HEADS, SMALL_TRUNK, SMALL_VISION, vla_encoders
+from vla_helpers import SHRINK, SMALL_RUN, small_lam, small_vla, synthetic_dataset, vla_encoders
 
 pytestmark = pytest.mark.usefixtures(single_thread.__name__)
 
 FIGURES = ["loss_first", "loss_last", "val_action_mse", "val_action_mse_mean_baseline", "val_latent_accuracy",
            "val_latent_accuracy_majority_baseline", "val_psnr_next_rgb", "val_psnr_next_rgb_copy_baseline",
            "val_next_depth_absrel", "params_trainable", "samples_per_s", "steps", "wall_s"]
-SMALL = ["vla.optim.batch_size=4", "train.val_every=10", "train.checkpoint_every=10", "train.val_batches=2",
-         "train.keep_checkpoints=0"]
-SHRINK = [f"vla.trunk.{k}={v}" for k, v in SMALL_TRUNK.items()] + [
-    f"vla.action.{k}={v}" for k, v in SMALL_HEADS.items()] + [f"vla.vision.{k}={v}" for k, v in SMALL_VISION.items()]
-
-
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
-    root = tmp_path_factory.mktemp("vladata")
-    for i in range(4):
-        write_episode(root / "bags" / f"ep{i}", Recipe(seed=i, size=(64, 64)))
-    build_dataset(find_bags(root / "bags"), root / "ds", DatasetConfig(val_fraction=0.25), progress=False)
-    return root / "ds"
+    return synthetic_dataset(tmp_path_factory.mktemp("vladata"))
 
 
 @pytest.fixture(scope="module")
 def lam(data, tmp_path_factory):
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        config, train = lam_run_config("tiny", ["lam.optim.batch_size=4", "train.val_every=10",
-                                                "train.checkpoint_every=10", "train.val_batches=1"], steps=4)
-        return train_lam(config, train, data, tmp_path_factory.mktemp("lam") / "run", progress=False,
-                         frozen=frozen_parts()).run_dir
-    finally:
-        torch.set_num_threads(threads)
+    return small_lam(data, tmp_path_factory.mktemp("lam") / "run")
 
 
-def run(data, out, lam=None, steps=20, sets=(), preset="tiny", ablations=(), lpips=None, **kwargs):
-    shrink = SHRINK if preset != "baseline_act" else SHRINK[:len(SMALL_TRUNK) + len(SMALL_HEADS)]
-    vla, train = resolve_run_config(preset, [*SMALL, *shrink, *sets], ablations, steps=steps)
-    threads = torch.get_num_threads()
-    try:
-        return train_vla(vla, train, data, out, lam=lam, progress=False, lpips=lpips or frozen_parts()[1],
-                         encoders=vla_encoders(), **kwargs)
-    finally:
-        torch.set_num_threads(threads)
+run = small_vla
 
 
 @pytest.fixture(scope="module")
@@ -313,7 +282,7 @@ def test_an_existing_run_is_not_overwritten_without_resume(data, lam, trained):
 def test_train_vla_on_the_command_line_prints_one_json_object(data, lam, tmp_path):
     out = tmp_path / "cli"
     args = ["train", "vla", "--config", "tiny", "--data", str(data), "--lam", str(lam), "--out", str(out),
-            "--steps", "2", *[a for s in [*SMALL, *SHRINK] for a in ("--set", s)], "--set", "train.threads=1", "--json"]
+            "--steps", "2", *[a for s in [*SMALL_RUN, *SHRINK] for a in ("--set", s)], "--set", "train.threads=1", "--json"]
     result = single_json_object(ssm_vla(*args, timeout=300).stdout)
     assert result["ok"] is True and set(FIGURES) <= set(result) and result["steps"] == 2
     bad = ssm_vla(*args[:-1], "--ablation", "lam_one_frame", timeout=300)  # --out exists too: the LAM check is first
@@ -336,7 +305,7 @@ def test_torchrun_two_processes_train_data_parallel_on_cpu(data, lam, tmp_path):
     done = subprocess.run(
         [str(VENV_BIN / "torchrun"), "--nproc_per_node=2", "--no-python", str(VENV_BIN / "ssm-vla"), "train", "vla",
          "--config", "tiny", "--data", str(data), "--lam", str(lam), "--out", str(out), "--steps", "2",
-         "--no-progress", *[a for s in [*SMALL, *SHRINK] for a in ("--set", s)], "--json"],
+         "--no-progress", *[a for s in [*SMALL_RUN, *SHRINK] for a in ("--set", s)], "--json"],
         check=False, capture_output=True, text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
     assert done.returncode == 0, done.stderr[-2000:]
     result = single_json_object(done.stdout)  # rank 1 prints nothing

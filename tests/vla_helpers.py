@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -52,6 +53,54 @@ def _language():
     from ssm_vla.encoders import build_language_encoder
 
     return build_language_encoder("minilm_l6")
+
+
+SMALL_RUN = ["vla.optim.batch_size=4", "train.val_every=10", "train.checkpoint_every=10", "train.val_batches=2",
+             "train.keep_checkpoints=0"]
+SHRINK = [f"vla.trunk.{k}={v}" for k, v in SMALL_TRUNK.items()] + [
+    f"vla.action.{k}={v}" for k, v in SMALL_HEADS.items()] + [f"vla.vision.{k}={v}" for k, v in SMALL_VISION.items()]
+
+
+def synthetic_dataset(root: Path, episodes: int = 4, size: tuple[int, int] = (64, 64)) -> Path:
+    """A dataset built from synthetic bags (both cameras at `size`), a quarter of it for validation."""
+    from ssm_vla.data.dataset import DatasetConfig, build_dataset, find_bags
+    from synthetic_bags import Recipe, write_episode
+
+    for i in range(episodes):
+        write_episode(root / "bags" / f"ep{i}", Recipe(seed=i, size=size))
+    build_dataset(find_bags(root / "bags"), root / "ds", DatasetConfig(val_fraction=0.25), progress=False)
+    return root / "ds"
+
+
+def small_lam(data: Path, out: Path, steps: int = 4) -> Path:
+    """A tiny F-LAM run on `data` (single-threaded, a few steps): its tokens are what the plan predicts."""
+    from lam_helpers import frozen_parts
+    from ssm_vla.lam.train import resolve_run_config, train_lam
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        config, train = resolve_run_config("tiny", ["lam.optim.batch_size=4", "train.val_every=10",
+                                                    "train.checkpoint_every=10", "train.val_batches=1"], steps=steps)
+        return train_lam(config, train, data, out, progress=False, frozen=frozen_parts()).run_dir
+    finally:
+        torch.set_num_threads(threads)
+
+
+def small_vla(data: Path, out: Path, lam: Path | None = None, steps: int = 20, sets=(), preset: str = "tiny",
+              ablations=(), lpips=None, **kwargs):
+    """A test-size VLA run (train_vla's result); torch's thread count is put back afterwards."""
+    from lam_helpers import frozen_parts
+    from ssm_vla.vla.train import resolve_run_config, train_vla
+
+    shrink = SHRINK if preset != "baseline_act" else SHRINK[:len(SMALL_TRUNK) + len(SMALL_HEADS)]
+    vla, train = resolve_run_config(preset, [*SMALL_RUN, *shrink, *sets], ablations, steps=steps)
+    threads = torch.get_num_threads()
+    try:
+        return train_vla(vla, train, data, out, lam=lam, progress=False, lpips=lpips or frozen_parts()[1],
+                         encoders=vla_encoders(), **kwargs)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def vla_encoders():

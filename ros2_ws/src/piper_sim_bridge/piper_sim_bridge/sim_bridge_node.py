@@ -129,7 +129,8 @@ class SimBridgeNode(Node):
         self._waiting_since: float | None = None
         self._rtf = 0.0
         self._sent: list = []  # (publisher, message) of the current tick, for lock-step re-sends
-        self._frame_sent: list = []  # ... and of the newest tick with camera frames
+        self._frame_sent: list = []  # the camera messages of the newest tick with frames
+        self._frame_is_current = False  # ... which is the current tick
 
         self._clock_pub = self.create_publisher(Clock, "/clock", 10)
         self._state_pub = self.create_publisher(JointState, DRIVER.joint_states, 10)
@@ -306,7 +307,7 @@ class SimBridgeNode(Node):
                 break
             with self._lock:
                 # With a policy latency the awaited frame is an earlier tick's: send its images again too.
-                extra = self._frame_sent if stream == "action_chunk" and self._frame_sent is not self._sent else []
+                extra = self._frame_sent if stream == "action_chunk" and not self._frame_is_current else []
                 for publisher, message in [*extra, *self._sent]:
                     publisher.publish(message)
             if time.monotonic() - warned >= self._wait_warn_s:
@@ -324,6 +325,7 @@ class SimBridgeNode(Node):
         stamped.header.stamp, stamped.header.frame_id = t, "base_link"
         sent = [(self._clock_pub, Clock(clock=t)), (self._state_pub, state), (self._pose_pub, flange),
                 (self._pose_stamped_pub, stamped)]
+        images = []
         if frame:
             for name, (rgb_pub, depth_pub, rgb_info_pub, depth_info_pub) in self._camera_pubs.items():
                 try:
@@ -333,12 +335,15 @@ class SimBridgeNode(Node):
                     self.get_logger().error(f"{exc}; publishing no frame")
                     continue
                 rgb, depth, info = image_messages(image, now_s)
-                sent += [(rgb_pub, rgb), (depth_pub, depth), (rgb_info_pub, info), (depth_info_pub, info)]
+                images += [(rgb_pub, rgb), (depth_pub, depth), (rgb_info_pub, info), (depth_info_pub, info)]
+        sent += images
         for publisher, message in sent:
             publisher.publish(message)
         self._sent = sent
-        if frame:
-            self._frame_sent = sent
+        if frame:  # the images alone: a re-sent clock or joint state would move time back for every node
+            self._frame_sent, self._frame_is_current = images, True
+        else:
+            self._frame_is_current = False
 
     # -- health ----------------------------------------------------------------------------------
     def _collect_diagnostics(self):

@@ -18,9 +18,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ssm_vla.interface import STACK
-from ssm_vla_msgs.msg import ActionChunk, PolicyStatus
+from sensor_msgs.msg import Image
+from ssm_vla_msgs.msg import ActionChunk, LatentPlan, Observation, PolicyStatus
+from ssm_vla_policy.eval_report import RolloutFrame
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
 from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
+from ssm_vla_policy.inference.observations import rgb_array, stamp_ns
 
 EXECUTOR_SAFETY = "executor: safety"  # diagnostics status with the executor's hold counters
 
@@ -87,10 +90,18 @@ class RunFigures:
 
 
 class Evaluator(GraphOperator):
-    def __init__(self, limits: EvalLimits | None = None, stop: threading.Event | None = None, policy: bool = True):
+    def __init__(self, limits: EvalLimits | None = None, stop: threading.Event | None = None, policy: bool = True,
+                 capture: bool = False):
         self.limits = limits or EvalLimits()
         super().__init__("ssm_vla_eval", self.limits.service_timeout_s, stop)
         self.figures = RunFigures()
+        self._frames: list[RolloutFrame] = []  # of the subtask under way, when capturing
+        self._capture_from_ns: int | None = None  # episode time 0 of the subtask under way
+        self._cot = self._plan = None
+        if capture:
+            self.node.create_subscription(Observation, STACK.observation, self._on_observation, 10)
+            self.node.create_subscription(Image, STACK.visual_cot_rgb, self._on_cot, 10)
+            self.node.create_subscription(LatentPlan, STACK.latent_plan, self._on_plan, 10)
         self._counting = False
         self._wait_for_policy = policy
         self.policy_status: PolicyStatus | None = None
@@ -99,6 +110,38 @@ class Evaluator(GraphOperator):
 
     def _on_policy_status(self, msg: PolicyStatus) -> None:
         self.policy_status = msg
+
+    # -- rollout capture (for the report) -------------------------------------------------------------
+    def _on_observation(self, msg: Observation) -> None:
+        if self._capture_from_ns is None:
+            return
+        scene = next((c for c in msg.cameras if c.name == "scene"), None)
+        if scene is None:
+            return
+        try:
+            rgb = rgb_array(scene.rgb, "scene")
+        except ValueError:
+            return
+        since = (stamp_ns(msg.header.stamp) - self._capture_from_ns) / 1e9
+        tokens, per = self._plan if self._plan else (None, 4)
+        self._frames.append(RolloutFrame(round(since, 3), rgb, self._cot, tokens, per))
+
+    def _on_cot(self, msg: Image) -> None:
+        try:
+            self._cot = rgb_array(msg, "visual_cot")
+        except ValueError:
+            self._cot = None
+
+    def _on_plan(self, msg: LatentPlan) -> None:
+        self._plan = (tuple(int(t) for t in msg.tokens), int(msg.tokens_per_keyframe) or 4)
+
+    def _start_capture(self, status, subtask_start_s: float) -> None:
+        start = stamp_ns(status.header.stamp) - round((status.elapsed_s - subtask_start_s) * 1e9)
+        self._frames, self._capture_from_ns, self._cot, self._plan = [], start, None, None
+
+    def _take_frames(self) -> list[RolloutFrame]:
+        frames, self._frames = self._frames, []
+        return frames
 
     def _on_chunk(self, msg: ActionChunk) -> None:
         if self._counting:
@@ -119,7 +162,9 @@ class Evaluator(GraphOperator):
                 raise OperatorError(f"the policy node was not ready within {timeout_s:.0f} s")
             self.spin(0.1)
 
-    def run(self, chain: PlannedChain, on_subtask: Callable[[SubtaskResult], None] = lambda _: None) -> ChainResult:
+    def run(self, chain: PlannedChain,
+            on_subtask: Callable[[SubtaskResult, list[RolloutFrame]], None] = lambda *_: None) -> ChainResult:
+        """One chain; on_subtask(result, frames) after each subtask (frames: empty unless capturing)."""
         started = time.monotonic()
         result = ChainResult(chain.seed, chain.tasks)
         self.say("")  # nothing of the last chain's instruction carries over
@@ -129,6 +174,7 @@ class Evaluator(GraphOperator):
         self._counting = True
         try:
             current, subtask_start = 0, float(first.elapsed_s)
+            self._start_capture(first, subtask_start)
             self.say(chain.instructions[0])
             while current < len(chain.tasks):
                 self.spin(0.05)
@@ -141,8 +187,9 @@ class Evaluator(GraphOperator):
                     sub = SubtaskResult(chain.tasks[current], chain.instructions[current], True,
                                         round(status.elapsed_s - subtask_start, 3))
                     result.subtasks.append(sub)
-                    on_subtask(sub)
+                    on_subtask(sub, self._take_frames())
                     current, subtask_start = current + 1, float(status.elapsed_s)
+                    self._start_capture(status, subtask_start)
                     if current < len(chain.tasks):
                         self.say(chain.instructions[current])
                 if current >= len(chain.tasks):
@@ -151,7 +198,7 @@ class Evaluator(GraphOperator):
                     sub = SubtaskResult(chain.tasks[current], chain.instructions[current], False,
                                         round(status.elapsed_s - subtask_start, 3))
                     result.subtasks.append(sub)
-                    on_subtask(sub)
+                    on_subtask(sub, self._take_frames())
                     break
                 if time.monotonic() - started > self.limits.wall_s_per_subtask * len(chain.tasks):
                     raise OperatorError(f"chain seed {chain.seed}: not done after "
@@ -159,6 +206,7 @@ class Evaluator(GraphOperator):
                                         "(is the graph stuck?)")
         finally:
             self._counting = False
+            self._capture_from_ns = None
         self.spin(0.05)
         self.figures.late_chunk_holds += max(0, self._counter("late_chunk_holds") - late0)
         self.figures.holds += max(0, self._counter("holds") - holds0)

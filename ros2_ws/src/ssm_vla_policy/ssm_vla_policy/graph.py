@@ -73,6 +73,7 @@ class GraphOptions:
     policy_latency_s: float = 0.05
     replan_every: int = 0  # observations between inferences; 0: the checkpoint's default (half its chunk)
     publish_visual_cot: bool = False
+    flow_noise: str = "sampled"  # the flow head's starting noise: "sampled" or "zero" (policy_node's parameter)
     policy_threads: int = 0  # torch threads of the policy; 0: torch's default
 
 
@@ -126,7 +127,7 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
     if not options.expert_policy:
         policy = {"checkpoint": options.checkpoint, "device": options.device, "instruction": options.instruction,
                   "replan_every": options.replan_every, "publish_visual_cot": options.publish_visual_cot,
-                  "threads": options.policy_threads, **sim_time}
+                  "threads": options.policy_threads, "flow_noise": options.flow_noise, **sim_time}
         if options.camera_size:
             policy["camera_size"] = options.camera_size  # what camera_ingest publishes, checked against the checkpoint
         if lockstep and options.checkpoint:

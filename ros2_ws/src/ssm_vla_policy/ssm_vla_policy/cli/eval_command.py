@@ -40,6 +40,7 @@ def _run_identity(args: argparse.Namespace) -> dict:
     """Everything a chain's outcome depends on besides its seed and tasks; a resumed run must match it."""
     return {"policy": args.policy, "checkpoint": args.checkpoint_path, "variant": args.variant,
             "timing": args.timing, "latency_s": args.latency, "replan_every": args.replan_every,
+            "flow_noise": args.flow_noise,
             "time_limit_s": args.time_limit, "instructions": _instructions(args.instructions)}
 
 
@@ -79,9 +80,10 @@ def _resume(out: Path, identity: dict) -> dict:
 def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
     expert = args.policy == "expert"
     return GraphOptions(profile="sim", timing_mode=args.timing, scene_variant=args.variant,
+                        publish_visual_cot=bool(args.report) and not expert,
                         expert_policy=expert, checkpoint="" if expert else args.checkpoint_path,
                         device=args.device, camera_size=camera_size, policy_latency_s=args.latency,
-                        replan_every=args.replan_every, policy_threads=args.threads)
+                        replan_every=args.replan_every, policy_threads=args.threads, flow_noise=args.flow_noise)
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:
@@ -129,15 +131,33 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     state: dict = {}
     started = time.monotonic()
 
+    report_dir = Path(args.report) if args.report else None
+    rollouts: list[dict] = []
+    kept: dict[tuple[str, bool], int] = {}
+
+    def keep_rollout(chain, sub, frames) -> None:
+        """Every failure up to --report-failures per task, and the first success of each task, as a GIF."""
+        limit = args.report_failures if not sub.success else 1
+        if report_dir is None or not frames or kept.get((sub.task, sub.success), 0) >= limit:
+            return
+        kept[(sub.task, sub.success)] = kept.get((sub.task, sub.success), 0) + 1
+        from ssm_vla_policy.eval_report import write_rollout_gif
+
+        name = f"rollouts/{sub.task}_seed{chain.seed}_{'ok' if sub.success else 'fail'}.gif"
+        write_rollout_gif(frames, sub.instruction, sub.success, report_dir / name)
+        rollouts.append({"gif": name, "task": sub.task, "seed": chain.seed, "success": sub.success,
+                         "sim_s": sub.sim_s, "instruction": sub.instruction})
+
     def operate() -> None:
-        evaluator = Evaluator(EvalLimits(sim_s_per_subtask=args.time_limit), stop=stop, policy=args.policy == "model")
+        evaluator = Evaluator(EvalLimits(sim_s_per_subtask=args.time_limit), stop=stop, policy=args.policy == "model",
+                              capture=report_dir is not None)
         bar = tqdm(total=len(chains), unit="chain", desc="eval", file=sys.stderr, disable=args.json)
         try:
             done.extend(previous[(c.seed, c.tasks)] for c in chains if (c.seed, c.tasks) in previous)
             bar.update(len(done))
             evaluator.wait_until_ready()
             for chain in todo:
-                result = evaluator.run(chain)
+                result = evaluator.run(chain, lambda sub, frames, chain=chain: keep_rollout(chain, sub, frames))
                 done.append(result)
                 if out is not None:
                     with (out / CHAINS_FILE).open("a", encoding="utf-8") as f:
@@ -172,6 +192,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         "planned": len(chains), "variant": args.variant, "seed": args.seed,
         "policy": args.policy, "checkpoint": args.checkpoint_path or None,
         "timing": args.timing, "policy_latency_s": args.latency if args.policy == "model" else None,
+        "replan_every": args.replan_every, "flow_noise": args.flow_noise,
         "time_limit_s": args.time_limit,
         **(figures.latency() if figures else {}),
         "late_chunk_holds": figures.late_chunk_holds if figures else None,
@@ -197,6 +218,15 @@ def _handler(args: argparse.Namespace) -> CommandResult:
                      f"chunk: {report['late_chunk_holds']}")
     if out is not None:
         lines.append(f"  results: {out / 'eval.json'}")
+    if report_dir is not None:
+        from ssm_vla_policy.eval_report import write_html, write_task_bars
+
+        report_dir.mkdir(parents=True, exist_ok=True)
+        bars = write_task_bars(report["per_task"], report_dir / "per_task.png",
+                               f"{args.policy} on variant {args.variant}: success per task")
+        page = write_html(report, bars, rollouts, report_dir / "index.html")
+        report["report"] = str(page)
+        lines.append(f"  report: {page} ({len(rollouts)} rollout GIFs)")
     if "error" in state:
         lines.append(f"stopped early: {state['error']} (logs: {supervisor.log_dir})")
     return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
@@ -230,10 +260,15 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                         help=f"lock-step: sim seconds one inference costs (default {GraphOptions.policy_latency_s})")
     parser.add_argument("--replan-every", type=int, default=0, help="observations between inferences (0: the "
                                                                     "checkpoint's default)")
+    parser.add_argument("--flow-noise", choices=["sampled", "zero"], default=GraphOptions.flow_noise,
+                        help="the flow head's starting noise (policy_node's flow_noise)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=0, help="torch threads of the policy (0: torch's default)")
     parser.add_argument("--camera-size", type=int, default=128, help="expert only: frame size camera_ingest publishes")
     parser.add_argument("--out", help="directory for eval.json, chains.jsonl (finished chains: a rerun with the same "
                                       "--out goes on from them) and the graph's logs")
+    parser.add_argument("--report", metavar="DIR", help="write an HTML report: summary, per-task bars, and GIFs of "
+                                                         "failed subtasks (and each task's first success)")
+    parser.add_argument("--report-failures", type=int, default=3, help="GIFs of failures kept per task (default 3)")
     parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
     parser.set_defaults(handler=_handler)

@@ -10,7 +10,6 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 from ssm_vla.interface import DRIVER_JOINT_NAMES, JointStateError, joint_positions
-from ssm_vla.vla.policy import Frame
 
 
 class ObservationError(ValueError):
@@ -34,8 +33,10 @@ def rgb_array(image, camera: str) -> np.ndarray:
     return rows[:, :3 * w].reshape(h, w, 3).copy()
 
 
-def frame_from_observation(msg, cameras: Sequence[str], sizes: Mapping[str, tuple[int, int]]) -> Frame:
+def frame_from_observation(msg, cameras: Sequence[str], sizes: Mapping[str, tuple[int, int]]):
     """The policy's Frame of an Observation: each of `cameras` at its (height, width), and the joint state."""
+    from ssm_vla.vla.policy import Frame  # torch: only where the policy runs
+
     by_name = {frame.name: frame for frame in msg.cameras}
     images = {}
     for camera in cameras:

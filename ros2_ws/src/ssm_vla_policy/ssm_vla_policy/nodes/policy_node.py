@@ -97,6 +97,9 @@ class PolicyNode(Node):
         observation_period = declare(self, "observation_period_s", 1.0 / INGEST_DEFAULTS.rate_hz,
                                      "Seconds between Observations (camera_ingest's rate); the checkpoint's history "
                                      "and chunk rows must be this far apart. 0: not checked.", **ro)
+        self._flow_noise = declare(self, "flow_noise", "sampled",
+                                   "Start of the flow head's Euler integration: 'sampled' (Gaussian, seeded by the sim "
+                                   "episode and time) or 'zero' (the deterministic mode-seeking chunk).", **ro)
         self._latency_s = declare(self, "lockstep_latency_s", 0.0,
                                   "Lock-step sim only: sim seconds an inference takes; a chunk is published once the "
                                   "clock reaches its observation's stamp plus this. 0: as soon as it is ready.", **ro)
@@ -110,6 +113,8 @@ class PolicyNode(Node):
             raise NodeConfigError(f"threads, replan_every and lockstep_latency_s must be >= 0; got {threads}, "
                                   f"{replan_every}, {self._latency_s}")
         self._device = _device(self._device)
+        if self._flow_noise not in ("sampled", "zero"):
+            raise NodeConfigError(f"flow_noise must be 'sampled' or 'zero', got {self._flow_noise!r}")
 
         self._lock = threading.Lock()
         self._epoch = 0
@@ -347,8 +352,10 @@ class PolicyNode(Node):
         import torch
 
         since_ms = max(0, round((stamp_ns(job.stamp) - job.episode_start_ns) / 1e6))
-        rng = np.random.default_rng([job.seed, since_ms])
         shape = (1, self._spec.horizon, self._spec.action_dim)
+        if self._flow_noise == "zero":
+            return torch.zeros(shape)
+        rng = np.random.default_rng([job.seed, since_ms])
         return torch.from_numpy(rng.standard_normal(shape).astype(np.float32))
 
     def _on_clock(self, msg: Clock) -> None:
