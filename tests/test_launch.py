@@ -28,17 +28,16 @@ def children_of(pid: int) -> list[int]:
     return found
 
 
-def test_demo_brings_up_every_sim_node_and_shuts_down_cleanly(tmp_path):
-    done = ssm_vla("demo", "--duration", "6", "--run-dir", str(tmp_path), "--json", timeout=120)
+def test_demo_runs_the_bundled_policy_closed_loop_and_says_where_the_rollout_is(tmp_path):
+    done = ssm_vla("demo", "--out", str(tmp_path), "--json", timeout=400)
     result = single_json_object(done.stdout)
-    assert done.returncode == 0, done.stderr
-    assert result["missing_nodes"] == []
-    assert set(result["nodes_seen_after_s"]) == {"piper_sim_bridge", "camera_ingest", "executor", "policy"}
-    assert result["topics"]["/observation"] == ["ssm_vla_msgs/msg/Observation"]
-    assert result["topics"]["/action_chunk"] == ["ssm_vla_msgs/msg/ActionChunk"]
-    assert set(result["returncodes"].values()) == {0}
-    assert any(name.startswith("policy:") for name in result["diagnostics"])
-    assert (tmp_path / "logs" / "policy.log").is_file()
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert set(result["nodes_up"]) == {"piper_sim_bridge", "camera_ingest", "executor", "policy"}
+    assert result["checkpoint"].endswith("ssm-vla-tiny-abc") and result["instruction"]
+    assert isinstance(result["success"], bool) and 0 < result["sim_s"] <= 20.0 + 0.5
+    assert result["chunks"] > 0 and 0 < result["latency_p50_ms"] <= result["latency_p99_ms"]
+    assert Path(result["strip"]).is_file() and Path(result["gif"]).is_file()
+    assert (tmp_path / "run" / "logs" / "policy.log").is_file()
 
 
 def test_sigint_stops_the_graph_and_every_node_exits_zero(tmp_path, processes, ros_node):

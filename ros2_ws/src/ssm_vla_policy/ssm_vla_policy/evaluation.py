@@ -14,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -212,3 +213,54 @@ class Evaluator(GraphOperator):
         self.figures.holds += max(0, self._counter("holds") - holds0)
         result.wall_s = round(time.monotonic() - started, 2)
         return result
+
+
+@dataclass
+class GraphRun:
+    chains: list[ChainResult]  # finished, in order
+    figures: RunFigures
+    error: str | None  # why the run stopped early (None: every chain ran)
+    log_dir: Path
+    nodes_seen: list[str]  # node names the operator saw on the graph
+
+
+def run_chains_on_graph(graph, chains: Sequence[PlannedChain], run_dir: Path, limits: EvalLimits | None = None,
+                        policy: bool = True, capture: bool = False,
+                        on_chain: Callable[[ChainResult], None] = lambda _: None,
+                        on_subtask: Callable[[PlannedChain, SubtaskResult, list], None] = lambda *_: None,
+                        echo=None) -> GraphRun:
+    """Start `graph` (supervised processes), run `chains` through it from an operator thread, stop it."""
+    from ssm_vla_policy.launcher import supervisor_for
+
+    supervisor = supervisor_for(graph, run_dir, echo=echo)
+    stop = threading.Event()
+    done: list[ChainResult] = []
+    state: dict = {"figures": RunFigures(), "nodes": []}
+
+    def operate() -> None:
+        evaluator = Evaluator(limits, stop=stop, policy=policy, capture=capture)
+        try:
+            evaluator.wait_until_ready()
+            state["nodes"] = sorted(n for n, _ in evaluator.node.get_node_names_and_namespaces())
+            for chain in chains:
+                result = evaluator.run(chain, lambda sub, frames, chain=chain: on_subtask(chain, sub, frames))
+                done.append(result)
+                on_chain(result)
+        except OperatorError as exc:
+            state["error"] = str(exc)
+        except KeyboardInterrupt:
+            state["error"] = "interrupted"
+        finally:
+            state["figures"] = evaluator.figures
+            evaluator.close()
+            supervisor.request_stop()
+
+    worker = threading.Thread(target=operate, name="eval", daemon=True)
+    supervisor.start()  # LookupError: an executable is not installed
+    worker.start()
+    run = supervisor.run()
+    stop.set()
+    worker.join(30)
+    if not run.ok and "error" not in state:
+        state["error"] = run.exits[0].describe().splitlines()[0]
+    return GraphRun(done, state["figures"], state.get("error"), supervisor.log_dir, state["nodes"])

@@ -6,7 +6,6 @@ import argparse
 import json
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -87,7 +86,7 @@ def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:
-    from ssm_vla_policy.evaluation import EvalLimits, Evaluator, plan_chains
+    from ssm_vla_policy.evaluation import EvalLimits, plan_chains
 
     if args.chains < 1 or args.chain_length < 1:
         raise CliError("--chains and --chain-length must be at least 1", exit_code=2)
@@ -121,16 +120,10 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     from tqdm import tqdm
 
     from ssm_vla_policy.eval_results import summary
-    from ssm_vla_policy.graph_operator import OperatorError
-    from ssm_vla_policy.launcher import supervisor_for
+    from ssm_vla_policy.evaluation import run_chains_on_graph
 
     run_dir = Path(tempfile.mkdtemp(prefix="ssm-vla-eval-")) if out is None else out / "run"
-    supervisor = supervisor_for(graph, run_dir, echo=sys.stderr if args.verbose else None)
-    stop = threading.Event()
-    done: list = []
-    state: dict = {}
     started = time.monotonic()
-
     report_dir = Path(args.report) if args.report else None
     rollouts: list[dict] = []
     kept: dict[tuple[str, bool], int] = {}
@@ -148,44 +141,27 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         rollouts.append({"gif": name, "task": sub.task, "seed": chain.seed, "success": sub.success,
                          "sim_s": sub.sim_s, "instruction": sub.instruction})
 
-    def operate() -> None:
-        evaluator = Evaluator(EvalLimits(sim_s_per_subtask=args.time_limit), stop=stop, policy=args.policy == "model",
-                              capture=report_dir is not None)
-        bar = tqdm(total=len(chains), unit="chain", desc="eval", file=sys.stderr, disable=args.json)
-        try:
-            done.extend(previous[(c.seed, c.tasks)] for c in chains if (c.seed, c.tasks) in previous)
-            bar.update(len(done))
-            evaluator.wait_until_ready()
-            for chain in todo:
-                result = evaluator.run(chain, lambda sub, frames, chain=chain: keep_rollout(chain, sub, frames))
-                done.append(result)
-                if out is not None:
-                    with (out / CHAINS_FILE).open("a", encoding="utf-8") as f:
-                        f.write(json.dumps(_chain_record(result)) + "\n")
-                bar.update(1)
-                bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
-        except OperatorError as exc:
-            state["error"] = str(exc)
-        except KeyboardInterrupt:
-            state["error"] = "interrupted"
-        finally:
-            bar.close()
-            state["figures"] = evaluator.figures
-            evaluator.close()
-            supervisor.request_stop()
+    done = [previous[(c.seed, c.tasks)] for c in chains if (c.seed, c.tasks) in previous]
+    bar = tqdm(total=len(chains), initial=len(done), unit="chain", desc="eval", file=sys.stderr, disable=args.json)
 
-    worker = threading.Thread(target=operate, name="eval", daemon=True)
+    def finished(result) -> None:
+        done.append(result)
+        if out is not None:
+            with (out / CHAINS_FILE).open("a", encoding="utf-8") as f:
+                f.write(json.dumps(_chain_record(result)) + "\n")
+        bar.update(1)
+        bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
+
     try:
-        supervisor.start()
+        run = run_chains_on_graph(graph, todo, run_dir, EvalLimits(sim_s_per_subtask=args.time_limit),
+                                  policy=args.policy == "model", capture=report_dir is not None, on_chain=finished,
+                                  on_subtask=keep_rollout, echo=sys.stderr if args.verbose else None)
     except LookupError as exc:
         raise CliError(str(exc)) from None
-    worker.start()
-    run = supervisor.run()
-    stop.set()
-    worker.join(30)
-    if not run.ok and "error" not in state:
-        state["error"] = run.exits[0].describe().splitlines()[0]
-    figures = state.get("figures")
+    finally:
+        bar.close()
+    state = {"error": run.error} if run.error else {}
+    figures = run.figures
     report = {
         "ok": "error" not in state and len(done) == len(chains),
         **summary(done, args.chain_length),
@@ -200,12 +176,9 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         "wall_s": round(time.monotonic() - started, 1),
         "resumed_chains": len(previous),
         "chain_results": [_chain_record(c) for c in done],
-        "logs": str(supervisor.log_dir),
+        "logs": str(run.log_dir),
         **{k: v for k, v in state.items() if k == "error"},
     }
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     lines = [f"{len(done)}/{len(chains)} chains on variant {args.variant} (seeds {args.seed}..{args.seed + len(chains) - 1}"
              f", {args.policy}{': ' + args.checkpoint_path if args.checkpoint_path else ''}): average length "
              f"{report['avg_len']:.2f} of {args.chain_length}",
@@ -228,7 +201,10 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         report["report"] = str(page)
         lines.append(f"  report: {page} ({len(rollouts)} rollout GIFs)")
     if "error" in state:
-        lines.append(f"stopped early: {state['error']} (logs: {supervisor.log_dir})")
+        lines.append(f"stopped early: {state['error']} (logs: {run.log_dir})")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
 
 

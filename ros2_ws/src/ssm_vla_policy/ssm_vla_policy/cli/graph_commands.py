@@ -50,8 +50,8 @@ def _graph_handler(args: argparse.Namespace) -> CommandResult:
     return CommandResult({"ok": True, **to_mapping(graph)}, describe_graph(graph))
 
 
-def _start(graph: Graph, run_dir: Path, duration_s: float | None, probe: bool):
-    # Imported here: `graph` must work without a ROS graph, and probing needs rclpy.
+def _start(graph: Graph, run_dir: Path, duration_s: float | None):
+    # Imported here: `graph` must work without a ROS graph.
     from ssm_vla_policy.launcher import supervisor_for
 
     try:
@@ -60,19 +60,9 @@ def _start(graph: Graph, run_dir: Path, duration_s: float | None, probe: bool):
         raise CliError(str(exc)) from None
     print(describe_graph(graph), file=sys.stderr)
     print(f"logs: {supervisor.log_dir}", file=sys.stderr)
-    graph_probe = None
-    if probe:
-        from ssm_vla_policy.graph_probe import GraphProbe
-
-        graph_probe = GraphProbe()
     started = time.monotonic()
-    try:
-        result = supervisor.run(duration_s)
-        snapshot = graph_probe.snapshot() if graph_probe else None
-    finally:
-        if graph_probe:
-            graph_probe.close()
-    return result, snapshot, time.monotonic() - started, supervisor.log_dir
+    result = supervisor.run(duration_s)
+    return result, time.monotonic() - started, supervisor.log_dir
 
 
 def _run_dir(args: argparse.Namespace) -> Path:
@@ -83,7 +73,7 @@ def _run_dir(args: argparse.Namespace) -> Path:
 
 def _launch_handler(args: argparse.Namespace) -> CommandResult:
     graph = build_graph(_options(args))
-    result, _, elapsed, log_dir = _start(graph, _run_dir(args), args.duration, probe=False)
+    result, elapsed, log_dir = _start(graph, _run_dir(args), args.duration)
     data = {"ok": result.ok, "stopped_by": result.reason, "elapsed_s": round(elapsed, 2),
             "returncodes": result.returncodes, "logs": str(log_dir)}
     if not result.ok:
@@ -95,35 +85,68 @@ def _launch_handler(args: argparse.Namespace) -> CommandResult:
 
 
 def _demo_handler(args: argparse.Namespace) -> CommandResult:
-    graph = build_graph(GraphOptions(profile="sim"))
-    result, snapshot, elapsed, log_dir = _start(graph, _run_dir(args), args.duration, probe=True)
+    """The main job on its defaults: the bundled policy drives the sim arm through one task, closed loop."""
+    from ssm_vla.vla.config import VlaError
+    from ssm_vla.vla.policy import read_deployment_spec
+    from ssm_vla.vla.pretrained import resolve_policy
+
+    try:
+        checkpoint = resolve_policy(args.checkpoint).resolve()
+        spec = read_deployment_spec(checkpoint)
+    except VlaError as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    from ssm_vla_policy.eval_report import write_rollout_gif, write_rollout_strip
+    from ssm_vla_policy.evaluation import EvalLimits, plan_chains, run_chains_on_graph
+
+    try:
+        chain = plan_chains(1, 1, args.variant, args.seed, [args.task])[0]
+    except ValueError as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", checkpoint=str(checkpoint),
+                                     scene_variant=args.variant, camera_size=spec.camera_size[spec.cameras[0]][0],
+                                     publish_visual_cot=True))
+    print(describe_graph(graph), file=sys.stderr)
+    print(f"instruction: {chain.instructions[0]!r} (task {chain.tasks[0]}, variant {args.variant}, seed {args.seed})",
+          file=sys.stderr)
+    kept: dict = {}
+    started = time.monotonic()
+    try:
+        run = run_chains_on_graph(graph, [chain], out / "run", EvalLimits(sim_s_per_subtask=args.time_limit),
+                                  capture=True, on_subtask=lambda _, sub, frames: kept.update(sub=sub, frames=frames))
+    except LookupError as exc:
+        raise CliError(str(exc)) from None
+    elapsed = time.monotonic() - started
     expected = [spec.name for spec in graph.nodes]
-    missing = [name for name in expected if name not in snapshot.nodes_seen_after_s]
-    ok = result.ok and not missing
-    data = {
-        "ok": ok,
-        "profile": graph.profile,
-        "elapsed_s": round(elapsed, 2),
-        "nodes_seen_after_s": {n: snapshot.nodes_seen_after_s.get(n) for n in expected},
-        "missing_nodes": missing,
-        "topics": snapshot.topics,
-        "diagnostics": snapshot.diagnostics,
-        "returncodes": result.returncodes,
-        "logs": str(log_dir),
-    }
-    lines = [f"demo: started the '{graph.profile}' graph for {elapsed:.1f} s"]
-    for name in expected:
-        up = snapshot.nodes_seen_after_s.get(name)
-        lines.append(f"  node {name:<18} " + (f"seen after {up:.2f} s" if up is not None else "NEVER SEEN"))
-    lines.append(f"  {len(snapshot.topics)} topics:")
-    lines += [f"    {topic:<40} {', '.join(types)}" for topic, types in snapshot.topics.items()]
-    lines.append("  diagnostics:")
-    lines += [f"    {d['level']:<5} {name}: {d['message']}" for name, d in snapshot.diagnostics.items()]
-    lines.append(f"  exit codes after stop: {result.returncodes}")
-    if not ok:
-        reason = result.exits[0].describe() if result.exits else f"nodes never seen: {', '.join(missing)}"
-        data["error"] = reason.splitlines()[0]
-        print(reason, file=sys.stderr)
+    seen = [n for n in expected if n in run.nodes_seen]
+    sub, frames = kept.get("sub"), kept.get("frames") or []
+    files = {}
+    if sub is not None and frames:
+        files["gif"] = str(write_rollout_gif(frames, sub.instruction, sub.success, out / "rollout.gif"))
+        files["strip"] = str(write_rollout_strip(frames, sub.instruction, sub.success, out / "rollout.png"))
+    latency = run.figures.latency()
+    ok = run.error is None and sub is not None
+    data = {"ok": ok, "checkpoint": str(checkpoint), "task": chain.tasks[0], "instruction": chain.instructions[0],
+            "variant": args.variant, "seed": args.seed, "success": bool(sub and sub.success),
+            "sim_s": sub.sim_s if sub else None, "nodes_up": seen, **latency,
+            "late_chunk_holds": run.figures.late_chunk_holds, **files, "elapsed_s": round(elapsed, 1),
+            "logs": str(run.log_dir)}
+    lines = [f"demo: the sim graph with {checkpoint.name}, closed loop, lock-step ({elapsed:.0f} s)",
+             f"  nodes up: {', '.join(seen)}" + (f" (missing: {', '.join(n for n in expected if n not in seen)})"
+                                                 if len(seen) < len(expected) else ""),
+             f"  instruction: {chain.instructions[0]!r}"]
+    if sub is not None:
+        lines.append(f"  result: {'SUCCESS' if sub.success else 'FAILED (time limit)'} after {sub.sim_s:.1f} s of sim "
+                     "time")
+    if latency["chunks"]:
+        lines.append(f"  policy latency (observation -> chunk): p50 {latency['latency_p50_ms']:.1f} ms, p99 "
+                     f"{latency['latency_p99_ms']:.1f} ms over {latency['chunks']} chunks")
+    if files:
+        lines.append(f"  rollout: {files['strip']} (frames) and {files['gif']} (animation)")
+    if run.error:
+        data["error"] = run.error
+        lines.append(f"stopped early: {run.error} (logs: {run.log_dir})")
     return CommandResult(data, "\n".join(lines), exit_code=0 if ok else 1)
 
 
@@ -143,10 +166,19 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     launch.add_argument("--run-dir", default="", help="where parameters and per-node logs go (default: a temp dir)")
     launch.set_defaults(handler=_launch_handler)
 
+    from ssm_vla.vla.pretrained import DEFAULT_POLICY
+
     demo = subparsers.add_parser(
-        "demo", parents=[common], help="start the sim graph, report what came up, stop",
-        description="Start the simulation graph, watch it from inside ROS (nodes, topics, diagnostics), stop cleanly.",
+        "demo", parents=[common], help="the bundled policy drives the sim arm through one task, closed loop",
+        description="Start the simulation graph (bridge, camera ingest, executor, policy node with the bundled "
+                    "SSM-VLA) in lock-step, give the policy one task's instruction, and report what came up, whether "
+                    "the task succeeded and the policy's latency; write the rollout as a PNG strip and a GIF.",
     )
-    demo.add_argument("--duration", type=float, default=8.0, help="seconds to run the graph (default: 8)")
-    demo.add_argument("--run-dir", default="", help="where parameters and per-node logs go (default: a temp dir)")
+    demo.add_argument("--checkpoint", default=DEFAULT_POLICY, help=f"policy (default: the bundled {DEFAULT_POLICY})")
+    demo.add_argument("--task", default="put_ball_in_box", help="task of the suite (default put_ball_in_box)")
+    demo.add_argument("--variant", default="A", help="scene variant (default A)")
+    demo.add_argument("--seed", type=int, default=100_000, help="episode seed (default 100000; never a training seed)")
+    demo.add_argument("--time-limit", type=float, default=20.0, help="sim seconds before the task counts as failed")
+    demo.add_argument("--out", default="demo-output", help="where the rollout pictures and logs go (default "
+                                                           "./demo-output)")
     demo.set_defaults(handler=_demo_handler)

@@ -1,0 +1,123 @@
+"""Closed-loop evaluation: CALVIN scoring, chain planning, the report, and the harness on the scripted expert."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from cli_helpers import single_json_object, ssm_vla
+from PIL import Image
+from ssm_vla_policy.eval_report import RolloutFrame, write_html, write_rollout_gif, write_task_bars
+from ssm_vla_policy.eval_results import ChainResult, SubtaskResult, average_length, per_task, success_after, summary
+from ssm_vla_policy.evaluation import plan_chains
+from ssm_vla_policy.inference.schedule import NewestSlot, ReplanSchedule
+
+
+def chain(seed: int, outcomes: list[bool], tasks=("open_drawer", "put_ball_in_box", "lift_blue_block")):
+    subtasks = [SubtaskResult(t, f"do {t}", ok, 5.0 if ok else 20.0) for t, ok in zip(tasks, outcomes)]
+    return ChainResult(seed, tuple(tasks), subtasks)
+
+
+def test_a_chain_counts_the_subtasks_done_in_a_row_from_the_start():
+    assert chain(0, [True, True, False]).completed == 2
+    assert chain(0, [False]).completed == 0
+    assert chain(0, [True, True, True]).completed == 3
+
+
+def test_success_after_k_and_average_length_follow_calvin():
+    chains = [chain(0, [True, True, True]), chain(1, [True, False]), chain(2, [False]), chain(3, [True, True, False])]
+    assert success_after(chains, 3) == [0.75, 0.5, 0.25]
+    assert average_length(chains) == pytest.approx((3 + 1 + 0 + 2) / 4)
+
+
+def test_per_task_counts_every_attempted_subtask_once():
+    chains = [chain(0, [True, True, False]), chain(1, [False])]
+    figures = per_task(chains)
+    assert figures["open_drawer"] == {"episodes": 2, "successes": 1, "success": 0.5, "mean_sim_s_to_success": 5.0}
+    assert figures["lift_blue_block"]["episodes"] == 1 and figures["lift_blue_block"]["successes"] == 0
+    assert summary(chains, 3)["success_after"] == [0.5, 0.5, 0.0]
+
+
+def test_single_task_plans_give_each_task_the_same_number_of_episodes_with_fresh_seeds():
+    chains = plan_chains(3, 1, "A", 500, tasks=["open_drawer", "put_ball_in_box"])
+    assert [c.tasks for c in chains] == [("open_drawer",), ("put_ball_in_box",)] * 3
+    assert [c.seed for c in chains] == list(range(500, 506))
+
+
+def test_chains_are_valid_five_task_chains_and_the_same_for_the_same_seed():
+    first, again = plan_chains(4, 5, "D", 7), plan_chains(4, 5, "D", 7)
+    assert first == again
+    assert all(len(c.tasks) == 5 and len(set(c.tasks)) == 5 for c in first)
+    assert len({c.tasks for c in first}) > 1
+
+
+def test_an_instructions_file_replaces_the_phrasing_of_the_tasks_it_names():
+    chains = plan_chains(2, 1, "A", 0, tasks=["open_drawer", "lift_blue_block"],
+                         instructions={"open_drawer": ["pull the drawer out"]})
+    said = {c.tasks[0]: c.instructions[0] for c in chains}
+    assert said["open_drawer"] == "pull the drawer out" and said["lift_blue_block"] != "pull the drawer out"
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"tasks": ["fly_away"]}, "unknown task"),
+    ({"tasks": ["open_drawer"], "chain_length": 5}, "use it with --chain-length 1"),
+    ({"instructions": {"fly_away": ["go"]}}, "instructions for unknown task"),
+])
+def test_a_plan_that_cannot_run_is_refused_naming_why(kwargs, message):
+    args = {"count": 1, "chain_length": 1, "variant": "A", "seed": 0, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        plan_chains(**args)
+
+
+def test_the_replan_schedule_answers_the_first_observation_then_every_nth():
+    schedule = ReplanSchedule(3)
+    assert [schedule.due() for _ in range(7)] == [True, False, False, True, False, False, True]
+    schedule.reset()
+    assert schedule.due()
+
+
+def test_the_newest_observation_replaces_one_still_waiting_for_the_worker():
+    slot: NewestSlot[int] = NewestSlot()
+    assert slot.put(1) is None
+    assert slot.put(2) == 1  # 1 was never started: dropped
+    assert slot.take(0.1) == 2 and slot.take(0.01) is None
+
+
+def test_a_rollout_gif_has_a_frame_per_two_observations_and_the_report_links_every_gif(tmp_path):
+    frames = [RolloutFrame(0.1 * i, np.full((32, 32, 3), i, np.uint8), np.zeros((32, 32, 3), np.uint8),
+                           (1, 2, 3, 4, 5, 6, 7, 8)) for i in range(10)]
+    gif = write_rollout_gif(frames, "open the drawer", False, tmp_path / "rollouts" / "a.gif")
+    assert Image.open(gif).n_frames == 5
+    report = {"per_task": {"open_drawer": {"episodes": 2, "successes": 1, "success": 0.5,
+                                           "mean_sim_s_to_success": 4.0}},
+              "success_after": [0.5], "avg_len": 0.5, "chains": 2, "chain_length": 1, "variant": "A", "seed": 0,
+              "planned": 2, "policy": "model", "checkpoint": "ckpt", "timing": "lockstep"}
+    bars = write_task_bars(report["per_task"], tmp_path / "bars.png", "test")
+    page = write_html(report, bars, [{"gif": "rollouts/a.gif", "task": "open_drawer", "seed": 0, "success": False,
+                                      "sim_s": 20.0, "instruction": "open the drawer"}], tmp_path / "index.html")
+    text = page.read_text()
+    assert "rollouts/a.gif" in text and "bars.png" in text and "1/2" in text
+
+
+@pytest.mark.ros
+def test_the_harness_scores_the_scripted_experts_chains_and_resumes_a_run(tmp_path):
+    out = tmp_path / "eval"
+    args = ["eval", "--policy", "expert", "--chain-length", "2", "--variant", "A", "--seed", "3", "--out", str(out),
+            "--json"]
+    first = ssm_vla(*args, "--chains", "1", timeout=600)
+    assert first.returncode == 0, first.stderr[-2000:]
+    done = ssm_vla(*args, "--chains", "2", timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = single_json_object(done.stdout)
+    assert report["resumed_chains"] == 1 and report["chains"] == 2
+    chains = report["chain_results"]
+    assert report["avg_len"] == pytest.approx(np.mean([c["completed"] for c in chains]))
+    assert report["success_after"] == [np.mean([c["completed"] >= k for c in chains]) for k in (1, 2)]
+    assert sum(t["episodes"] for t in report["per_task"].values()) == sum(len(c["subtasks"]) for c in chains)
+    assert report["avg_len"] >= 1.0  # the expert solves its tasks
+    for c in chains:  # a chain stops at its first failure
+        outcomes = [s["success"] for s in c["subtasks"]]
+        assert outcomes == [True] * c["completed"] + ([False] if c["completed"] < 2 else [])
+    lines = (out / "chains.jsonl").read_text().splitlines()
+    assert [json.loads(line)["seed"] for line in lines] == [3, 4]
