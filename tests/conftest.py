@@ -8,7 +8,6 @@ imports rclpy. Child processes inherit all three. Every process a test starts is
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
 import shutil
 import signal
@@ -18,32 +17,13 @@ import tempfile
 from pathlib import Path
 
 import pytest
+from ssm_vla_policy.domains import claim_domain_id
 
 REPO = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.prefix) / "bin"
-_held_locks = []
-
-
-def _claim_domain_id() -> int:
-    lock_dir = Path(tempfile.gettempdir()) / "ssm-vla-ros-domain-locks"
-    lock_dir.mkdir(exist_ok=True)
-    # Ids 1..101 work with Fast DDS's default port mapping; 0 is left to whatever runs untested.
-    start = os.getpid() % 101
-    for i in range(101):
-        domain = 1 + (start + i) % 101
-        handle = open(lock_dir / f"{domain}.lock", "w")
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        _held_locks.append(handle)
-        return domain
-    raise RuntimeError(f"all ROS domain ids 1..101 are held by other test processes ({lock_dir})")
-
 
 _LOG_DIR = tempfile.mkdtemp(prefix="ssm-vla-test-ros-log-")
-os.environ["ROS_DOMAIN_ID"] = str(_claim_domain_id())
+os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id())
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ["ROS_LOG_DIR"] = _LOG_DIR
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)

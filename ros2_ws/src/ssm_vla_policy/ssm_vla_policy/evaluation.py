@@ -10,6 +10,7 @@ started) passes, and the chain ends there.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -90,11 +91,20 @@ class RunFigures:
                 "latency_p99_ms": round(float(np.percentile(values, 99)), 2), "chunks": len(values)}
 
 
+def merge_figures(parts: Sequence[RunFigures]) -> RunFigures:
+    merged = RunFigures()
+    for part in parts:
+        merged.chunk_latency_ms += part.chunk_latency_ms
+        merged.late_chunk_holds += part.late_chunk_holds
+        merged.holds += part.holds
+    return merged
+
+
 class Evaluator(GraphOperator):
     def __init__(self, limits: EvalLimits | None = None, stop: threading.Event | None = None, policy: bool = True,
-                 capture: bool = False):
+                 capture: bool = False, domain_id: int | None = None):
         self.limits = limits or EvalLimits()
-        super().__init__("ssm_vla_eval", self.limits.service_timeout_s, stop)
+        super().__init__("ssm_vla_eval", self.limits.service_timeout_s, stop, domain_id)
         self.figures = RunFigures()
         self._frames: list[RolloutFrame] = []  # of the subtask under way, when capturing
         self._capture_from_ns: int | None = None  # episode time 0 of the subtask under way
@@ -228,17 +238,20 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedChain], run_dir: Path, li
                         policy: bool = True, capture: bool = False,
                         on_chain: Callable[[ChainResult], None] = lambda _: None,
                         on_subtask: Callable[[PlannedChain, SubtaskResult, list], None] = lambda *_: None,
-                        echo=None) -> GraphRun:
-    """Start `graph` (supervised processes), run `chains` through it from an operator thread, stop it."""
-    from ssm_vla_policy.launcher import supervisor_for
+                        echo=None, domain_id: int | None = None) -> GraphRun:
+    """Start `graph` (supervised processes), run `chains` through it from an operator thread, stop it.
+    `domain_id`: the ROS domain of this graph and its operator (None: ROS_DOMAIN_ID)."""
+    from ssm_vla_policy.launcher import process_specs
+    from ssm_vla_policy.supervisor import Supervisor
 
-    supervisor = supervisor_for(graph, run_dir, echo=echo)
+    environ = dict(os.environ, **({"ROS_DOMAIN_ID": str(domain_id)} if domain_id is not None else {}))
+    supervisor = Supervisor(process_specs(graph, run_dir, environ), log_dir=run_dir / "logs", echo=echo)
     stop = threading.Event()
     done: list[ChainResult] = []
     state: dict = {"figures": RunFigures(), "nodes": []}
 
     def operate() -> None:
-        evaluator = Evaluator(limits, stop=stop, policy=policy, capture=capture)
+        evaluator = Evaluator(limits, stop=stop, policy=policy, capture=capture, domain_id=domain_id)
         try:
             evaluator.wait_until_ready()
             state["nodes"] = sorted(n for n, _ in evaluator.node.get_node_names_and_namespaces())
@@ -264,3 +277,35 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedChain], run_dir: Path, li
     if not run.ok and "error" not in state:
         state["error"] = run.exits[0].describe().splitlines()[0]
     return GraphRun(done, state["figures"], state.get("error"), supervisor.log_dir, state["nodes"])
+
+
+def run_chains_in_parallel(graph, chains: Sequence[PlannedChain], run_dir: Path, workers: int,
+                           **kwargs) -> list[GraphRun]:
+    """`workers` graphs side by side, each on a ROS domain of its own, chain i on graph i % workers. Lock-step
+    makes a chain's outcome independent of which graph ran it (and how fast)."""
+    from ssm_vla_policy.domains import claim_domain_id
+
+    if workers <= 1:
+        return [run_chains_on_graph(graph, chains, run_dir, **kwargs)]
+    own = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    domains: list[int] = []
+    for _ in range(workers):
+        domains.append(claim_domain_id(avoid=(own, *domains)))
+    runs: list[GraphRun | None] = [None] * workers
+    lock = threading.Lock()
+    callback = kwargs.pop("on_chain", lambda _: None)
+
+    def on_chain(result) -> None:
+        with lock:  # the caller's bookkeeping (progress bar, results file) sees one chain at a time
+            callback(result)
+
+    def work(i: int) -> None:
+        runs[i] = run_chains_on_graph(graph, list(chains[i::workers]), run_dir / f"worker{i}", on_chain=on_chain,
+                                      domain_id=domains[i], **kwargs)
+
+    threads = [threading.Thread(target=work, args=(i,), name=f"eval-worker{i}") for i in range(workers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return [r for r in runs if r is not None]

@@ -22,9 +22,10 @@ class OperatorError(RuntimeError):
 
 
 class GraphOperator:
-    def __init__(self, name: str, service_timeout_s: float = 30.0, stop: threading.Event | None = None):
+    def __init__(self, name: str, service_timeout_s: float = 30.0, stop: threading.Event | None = None,
+                 domain_id: int | None = None):
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(context=self.context, domain_id=domain_id)  # None: ROS_DOMAIN_ID
         self.node: Node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

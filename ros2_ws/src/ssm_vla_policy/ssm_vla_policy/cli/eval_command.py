@@ -88,8 +88,8 @@ def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
 def _handler(args: argparse.Namespace) -> CommandResult:
     from ssm_vla_policy.evaluation import EvalLimits, plan_chains
 
-    if args.chains < 1 or args.chain_length < 1:
-        raise CliError("--chains and --chain-length must be at least 1", exit_code=2)
+    if args.chains < 1 or args.chain_length < 1 or args.workers < 1:
+        raise CliError("--chains, --chain-length and --workers must be at least 1", exit_code=2)
     camera_size = 0
     args.checkpoint_path = ""
     if args.policy == "model":
@@ -120,7 +120,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     from tqdm import tqdm
 
     from ssm_vla_policy.eval_results import summary
-    from ssm_vla_policy.evaluation import run_chains_on_graph
+    from ssm_vla_policy.evaluation import merge_figures, run_chains_in_parallel
 
     run_dir = Path(tempfile.mkdtemp(prefix="ssm-vla-eval-")) if out is None else out / "run"
     started = time.monotonic()
@@ -153,15 +153,20 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
 
     try:
-        run = run_chains_on_graph(graph, todo, run_dir, EvalLimits(sim_s_per_subtask=args.time_limit),
-                                  policy=args.policy == "model", capture=report_dir is not None, on_chain=finished,
-                                  on_subtask=keep_rollout, echo=sys.stderr if args.verbose else None)
+        runs = run_chains_in_parallel(graph, todo, run_dir, args.workers,
+                                      limits=EvalLimits(sim_s_per_subtask=args.time_limit),
+                                      policy=args.policy == "model", capture=report_dir is not None, on_chain=finished,
+                                      on_subtask=keep_rollout, echo=sys.stderr if args.verbose else None)
     except LookupError as exc:
         raise CliError(str(exc)) from None
     finally:
         bar.close()
-    state = {"error": run.error} if run.error else {}
-    figures = run.figures
+    order = {(c.seed, c.tasks): i for i, c in enumerate(chains)}
+    done.sort(key=lambda c: order[(c.seed, c.tasks)])  # workers finish out of order; report in plan order
+    errors = [r.error for r in runs if r.error]
+    state = {"error": errors[0]} if errors else {}
+    figures = merge_figures([r.figures for r in runs])
+    run = runs[0]
     report = {
         "ok": "error" not in state and len(done) == len(chains),
         **summary(done, args.chain_length),
@@ -238,6 +243,9 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                                                                     "checkpoint's default)")
     parser.add_argument("--flow-noise", choices=["sampled", "zero"], default=GraphOptions.flow_noise,
                         help="the flow head's starting noise (policy_node's flow_noise)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="graphs run side by side, each on its own ROS domain (for bigger machines; the same "
+                             "results as one)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=0, help="torch threads of the policy (0: torch's default)")
     parser.add_argument("--camera-size", type=int, default=128, help="expert only: frame size camera_ingest publishes")
