@@ -25,6 +25,9 @@ CAMERA_NAMES: tuple[str, ...] = ("scene", "wrist")
 CAMERA_ENCODINGS: dict[str, str] = {"rgb": "rgb8", "depth": "32FC1"}
 
 
+DRIVER_PERIOD_S = 0.005  # the Piper driver's joint-state and command stream runs at 200 Hz (so does the sim)
+
+
 @dataclass(frozen=True)
 class DriverTopics:
     """The real Piper driver's interface, which the PyBullet bridge reproduces exactly."""

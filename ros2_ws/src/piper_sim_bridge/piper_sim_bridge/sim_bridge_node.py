@@ -31,13 +31,13 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool
 
 from piper_sim_bridge.driver_interface import CommandRejected, joint_state_fields, parse_joint_command
-from piper_sim_bridge.episodes import EpisodeRun, plan_episode
+from piper_sim_bridge.episodes import SETTLE_S, EpisodeRun, plan_episode
 from piper_sim_bridge.expert_responder import ExpertResponder
 from piper_sim_bridge.lockstep import STREAMS, StampBarrier
 from piper_sim_bridge.ros_conversions import episode_status, image_messages, pose_message
 from piper_sim_bridge.task_suite import load_suite
 from piper_sim_bridge.world import DEFAULT_CAMERAS, CameraConfig, JointTarget, PiperWorld, RenderError
-from ssm_vla.interface import DRIVER, STACK, camera_topic
+from ssm_vla.interface import DRIVER, DRIVER_PERIOD_S, STACK, camera_topic
 from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, PolicyStatus
 from ssm_vla_msgs.srv import ResetEpisode
 from ssm_vla_policy.node_runtime import (
@@ -54,7 +54,7 @@ from ssm_vla_policy.node_runtime import (
 )
 
 DESCRIPTION = "PyBullet stand-in for the Piper driver (piper_ctrl_single_node), with RGB-D cameras and episodes."
-CONTROL_HZ = 200.0  # the real driver's loop rate
+CONTROL_HZ = 1.0 / DRIVER_PERIOD_S  # the real driver's loop rate (200 Hz)
 EPISODE_STATUS_EVERY_TICKS = 20
 LOCKSTEP_RESEND_S = 0.25  # while lock-step waits, this tick's messages are sent again this often
 RESET_TIMEOUT_S = 30.0
@@ -229,6 +229,11 @@ class SimBridgeNode(Node):
             self.get_logger().error(f"reset refused: {message}")
             return False, message
         with self._lock:
+            # Start every episode on the camera grid of the sim clock (the clock only jumps forward, as it does
+            # over the settling): frames then keep one period from the last episode's, whenever the reset came,
+            # so rate caps downstream treat every run of an episode alike.
+            settle = round(SETTLE_S * self._world.physics.control_hz)
+            self._world.skip_ticks((-(self._world.tick + settle)) % self._camera_every)
             self._run = EpisodeRun(self._world, self._suite, spec)
             self._run.start()
             self._unanswered.clear()  # frames of the last episode: the policy drops them

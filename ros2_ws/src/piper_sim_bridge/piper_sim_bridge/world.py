@@ -177,6 +177,12 @@ class PiperWorld:
             p.setJointMotorControl2(self.robot, index, p.POSITION_CONTROL, targetPosition=value,
                                     force=t.gripper_force, maxVelocity=0.1, physicsClientId=c)
 
+    def skip_ticks(self, ticks: int) -> None:
+        """Move the clock on without simulating (between episodes, before a scene is rebuilt)."""
+        if ticks < 0:
+            raise ValueError(f"the sim clock only moves forward, asked to skip {ticks} ticks")
+        self.tick += ticks
+
     def step(self, ticks: int = 1) -> None:
         for _ in range(ticks):
             self._apply_target()

@@ -183,6 +183,7 @@ class Evaluator(GraphOperator):
         episode = first.episode_id
         late0, holds0 = self._counter("late_chunk_holds"), self._counter("holds")
         self._counting = True
+        limit = self.limits.sim_s_per_subtask
         try:
             current, subtask_start = 0, float(first.elapsed_s)
             self._start_capture(first, subtask_start)
@@ -191,27 +192,27 @@ class Evaluator(GraphOperator):
                 self.spin(0.05)
                 if self.stop.is_set():
                     raise KeyboardInterrupt
-                status = self.status
-                if status is None or status.episode_id != episode:
-                    continue
-                while current < min(int(status.current_subtask), len(chain.tasks)):  # done, the bridge moved on
-                    sub = SubtaskResult(chain.tasks[current], chain.instructions[current], True,
-                                        round(status.elapsed_s - subtask_start, 3))
-                    result.subtasks.append(sub)
-                    on_subtask(sub, self._take_frames())
-                    current, subtask_start = current + 1, float(status.elapsed_s)
-                    self._start_capture(status, subtask_start)
-                    if current < len(chain.tasks):
-                        self.say(chain.instructions[current])
-                if current >= len(chain.tasks):
-                    break
-                if status.elapsed_s - subtask_start > self.limits.sim_s_per_subtask:
-                    sub = SubtaskResult(chain.tasks[current], chain.instructions[current], False,
-                                        round(status.elapsed_s - subtask_start, 3))
-                    result.subtasks.append(sub)
-                    on_subtask(sub, self._take_frames())
-                    break
-                if time.monotonic() - started > self.limits.wall_s_per_subtask * len(chain.tasks):
+                while self.statuses and current < len(chain.tasks):  # each status in order: sim times exact
+                    status = self.statuses.popleft()
+                    if status.episode_id != episode:
+                        continue
+                    spent = float(status.elapsed_s) - subtask_start
+                    if spent > limit + 1e-9:  # the limit passed before (or as) the subtask was done
+                        sub = SubtaskResult(chain.tasks[current], chain.instructions[current], False, limit)
+                        result.subtasks.append(sub)
+                        on_subtask(sub, self._take_frames())
+                        current = len(chain.tasks)
+                        break
+                    if int(status.current_subtask) > current:  # done: the bridge moved on to the next subtask
+                        sub = SubtaskResult(chain.tasks[current], chain.instructions[current], True, round(spent, 3))
+                        result.subtasks.append(sub)
+                        on_subtask(sub, self._take_frames())
+                        current, subtask_start = current + 1, float(status.elapsed_s)
+                        self._start_capture(status, subtask_start)
+                        if current < len(chain.tasks):
+                            self.say(chain.instructions[current])
+                if current < len(chain.tasks) and time.monotonic() - started > self.limits.wall_s_per_subtask * len(
+                        chain.tasks):
                     raise OperatorError(f"chain seed {chain.seed}: not done after "
                                         f"{self.limits.wall_s_per_subtask * len(chain.tasks):.0f} s of wall time "
                                         "(is the graph stuck?)")

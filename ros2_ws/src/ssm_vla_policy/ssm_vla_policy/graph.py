@@ -10,10 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from ssm_vla.interface import DRIVER
+from ssm_vla.interface import DRIVER, DRIVER_PERIOD_S
 
 PROFILES = ("sim", "robot")
-ROBOT_CONTROL_PRIORITY = 50  # SCHED_FIFO of the executor's control thread on the robot (if the system allows)
+ROBOT_CONTROL_PRIORITY = 50
+LOCKSTEP_STATE_SLOP_S = 1e-6  # stamps round-trip through integer nanoseconds  # SCHED_FIFO of the executor's control thread on the robot (if the system allows)
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,9 @@ class GraphOptions:
     policy_latency_s: float = 0.05
     replan_every: int = 0  # observations between inferences; 0: the checkpoint's default (half its chunk)
     publish_visual_cot: bool = False
+    # sim evaluation: the policy takes each subtask's instruction from the bridge's episode status (no race with
+    # the instruction topic, so a lock-step run repeats exactly)
+    instruction_from_episode: bool = False
     flow_noise: str = "sampled"  # the flow head's starting noise: "sampled" or "zero" (policy_node's parameter)
     policy_threads: int = 0  # torch threads of the policy; 0: torch's default
 
@@ -105,7 +109,10 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         nodes.append(NodeSpec("piper_sim_bridge", "sim_bridge", "piper_sim_bridge", bridge))
     if options.camera_size < 0:
         raise ValueError(f"camera_size must be >= 0 (0 = camera_ingest's default), got {options.camera_size}")
+    lockstep = options.profile == "sim" and options.timing_mode == "lockstep"
     ingest = dict(sim_time)
+    if lockstep:  # frames carry their tick's stamp: wait for that tick's state (no race between the two topics)
+        ingest["state_slop_s"] = LOCKSTEP_STATE_SLOP_S
     if options.camera_size:
         ingest.update(output_width=options.camera_size, output_height=options.camera_size)
     nodes.append(NodeSpec("ssm_vla_policy", "camera_ingest", "camera_ingest", ingest))
@@ -116,8 +123,14 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
     executor_parameters = {**sim_time, "auto_enable": True} if options.profile == "sim" else {}
     # Lock-step needs a command per tick, stamped with it; otherwise the 200 Hz control thread keeps
     # the command stream steady whatever the driver's jitter (docs/EXECUTION.md, "Timing").
-    lockstep = options.profile == "sim" and options.timing_mode == "lockstep"
     executor_parameters["cycle_trigger"] = "joint_state" if lockstep else "timer"
+    if lockstep and (options.expert_policy or options.checkpoint):
+        # A chunk takes effect two ticks after the tick the bridge awaited it in. One tick is not enough: the
+        # chunk and the next tick's state reach the executor at about the same time, in either order; the state
+        # after that is only sent once the executor has answered the one before, by when the chunk is in.
+        # The same command stream on every run, whatever the machine's load.
+        latency = 0.0 if options.expert_policy else options.policy_latency_s
+        executor_parameters["lockstep_chunk_delay_s"] = round(latency + 2 * DRIVER_PERIOD_S, 6)
     if options.profile == "robot":
         executor_parameters["realtime_priority"] = ROBOT_CONTROL_PRIORITY
     nodes.append(NodeSpec("ssm_vla_policy", "executor", "executor", executor_parameters, remappings=executor_remaps))
@@ -128,6 +141,8 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         policy = {"checkpoint": options.checkpoint, "device": options.device, "instruction": options.instruction,
                   "replan_every": options.replan_every, "publish_visual_cot": options.publish_visual_cot,
                   "threads": options.policy_threads, "flow_noise": options.flow_noise, **sim_time}
+        if options.instruction_from_episode:
+            policy["instruction_from_episode"] = True
         if options.camera_size:
             policy["camera_size"] = options.camera_size  # what camera_ingest publishes, checked against the checkpoint
         if lockstep and options.checkpoint:

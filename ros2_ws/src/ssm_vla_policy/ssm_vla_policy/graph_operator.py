@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -31,7 +32,8 @@ class GraphOperator:
         self.executor.add_node(self.node)
         self.service_timeout_s = service_timeout_s
         self.stop = stop or threading.Event()
-        self.status: EpisodeStatus | None = None
+        self.status: EpisodeStatus | None = None  # the newest
+        self.statuses: deque[EpisodeStatus] = deque(maxlen=1000)  # every one, in order, for whoever consumes them
         self.diagnostics: dict[str, DiagnosticStatus] = {}  # newest status by name
         self.reset_client = self.node.create_client(ResetEpisode, STACK.reset_episode_service)
         self._instruction = self.node.create_publisher(String, STACK.instruction, 10)
@@ -45,6 +47,7 @@ class GraphOperator:
 
     def _on_status(self, msg: EpisodeStatus) -> None:
         self.status = msg
+        self.statuses.append(msg)
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:

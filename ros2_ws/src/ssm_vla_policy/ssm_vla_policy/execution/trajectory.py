@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import ruckig
-from ssm_vla.interface import DRIVER_JOINT_NAMES
+from ssm_vla.interface import DRIVER_JOINT_NAMES, DRIVER_PERIOD_S
 from ssm_vla.robot.description import (
     FIRMWARE_MAX_JOINT_ACCELERATION,
     RobotDescription,
@@ -25,7 +25,7 @@ from ssm_vla.robot.description import (
 )
 
 DOFS = len(DRIVER_JOINT_NAMES)  # joint1..joint6, gripper opening
-CONTROL_PERIOD_S = 0.005  # the driver's 200 Hz joint stream
+CONTROL_PERIOD_S = DRIVER_PERIOD_S  # the driver's 200 Hz joint stream
 
 # Our choices, not the vendor's (the SDK publishes no jerk limit). 20 rad/s^3 takes 0.25 s to build
 # up the firmware's 5 rad/s^2, a gentle onset, while a stop from 3 rad/s still takes under a second

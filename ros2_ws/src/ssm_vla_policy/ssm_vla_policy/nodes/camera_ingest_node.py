@@ -84,6 +84,8 @@ class CameraIngestNode(Node):
                 "rate_hz": declare(self, "rate_hz", d.rate_hz, "At most this many Observations per second."),
                 "slop_s": declare(self, "slop_s", d.slop_s, "Largest |camera stamp - reference| (and rgb-depth "
                                   "gap) accepted, s."),
+                "state_slop_s": declare(self, "state_slop_s", d.state_slop_s, "Largest |joint-state stamp - reference|"
+                                        " (s); < 0: slop_s. Lock-step sim: near 0 (wait for the frames' own tick)."),
                 "max_age_s": declare(self, "max_age_s", d.max_age_s, "A stream whose newest stamp is older than "
                                      "this (s) stops the Observations."),
                 "frame_buffer": declare(self, "frame_buffer", d.frame_buffer,
@@ -97,7 +99,8 @@ class CameraIngestNode(Node):
         self._instruction = declare(self, "instruction", "", "Instruction in force at start (the instruction topic "
                                     "and set_instruction service change it).")
         self._sync = ApproximateTimeSync(config.cameras, config.slop_s, config.max_age_s, config.rate_hz,
-                                         depth=config.has_depth, frame_buffer=config.frame_buffer)
+                                         depth=config.has_depth, frame_buffer=config.frame_buffer,
+                                         state_slop_s=config.state_slop_s if config.state_slop_s >= 0 else None)
         self._lock = threading.Lock()  # OpenCV capture threads feed the synchroniser too
         self._kinematics = PiperKinematics()
         self._processors = {c: CameraProcessor(c, config.output_size, camera_topic(c, "rgb"), camera_topic(c, "depth"))

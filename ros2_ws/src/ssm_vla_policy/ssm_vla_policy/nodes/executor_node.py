@@ -92,6 +92,13 @@ class ExecutorNode(Node):
                            "CAP_SYS_NICE or an rtprio limit; refused, the thread runs at normal priority.")
         if self._trigger not in ("joint_state", "timer"):
             raise NodeConfigError(f"cycle_trigger must be 'joint_state' or 'timer', got {self._trigger!r}")
+        self._chunk_delay_s = declare(
+            self, "lockstep_chunk_delay_s", -1.0,
+            "Lock-step sim only (cycle_trigger joint_state): a chunk takes effect at the first cycle at least this "
+            "long after its stamp (the policy's sim latency + one tick), whichever callback ran first; < 0: at once.")
+        if self._chunk_delay_s >= 0 and self._trigger != "joint_state":
+            raise NodeConfigError("lockstep_chunk_delay_s needs cycle_trigger joint_state (cycles on sim ticks)")
+        self._pending_chunks: list[tuple[ActionChunk, Chunk]] = []
         self._auto_enable = declare(self, "auto_enable", False,
                                     "Enable the driver when the first joint state arrives (sim; on a real arm, "
                                     "enable it by hand).")
@@ -141,6 +148,13 @@ class ExecutorNode(Node):
         now = to_seconds(msg.header.stamp) if self._trigger == "joint_state" and msg.header.stamp.sec else self._now()
         with self._core_lock:
             self._core.on_joint_state(now, positions)
+        if self._pending_chunks:
+            due, waiting = [], []
+            for pending in self._pending_chunks:
+                (due if pending[1].stamp_s + self._chunk_delay_s <= now + 1e-9 else waiting).append(pending)
+            self._pending_chunks = waiting
+            for msg_chunk, chunk in due:
+                self._apply_chunk(msg_chunk, chunk, now)
         if self._trigger == "joint_state":
             self._cycle(now, msg.header.stamp)
 
@@ -167,8 +181,14 @@ class ExecutorNode(Node):
     def _on_chunk(self, msg: ActionChunk) -> None:
         chunk = Chunk(to_seconds(msg.header.stamp), msg.action_space, msg.horizon, msg.action_dim,
                       to_seconds(msg.control_period), np.asarray(msg.actions, dtype=float))
+        if self._chunk_delay_s >= 0:  # lock-step: the state callback applies it at its tick
+            self._pending_chunks.append((msg, chunk))
+            return
+        self._apply_chunk(msg, chunk, self._now())
+
+    def _apply_chunk(self, msg: ActionChunk, chunk: Chunk, now: float) -> None:
         with self._core_lock:
-            reason = self._core.on_chunk(self._now(), chunk)
+            reason = self._core.on_chunk(now, chunk)
         if reason:
             self.get_logger().error(f"rejected action chunk, holding: {reason}")
             return

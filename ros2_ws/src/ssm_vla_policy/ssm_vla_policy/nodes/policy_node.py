@@ -105,6 +105,9 @@ class PolicyNode(Node):
                                   "clock reaches its observation's stamp plus this. 0: as soon as it is ready.", **ro)
         self._instruction = declare(self, "instruction", "", "Instruction to start with; the service and topic "
                                     "replace it. Empty: the observations' own instruction.")
+        self._from_episode = declare(self, "instruction_from_episode", False,
+                                     "Sim evaluation: take each subtask's instruction from episode_status as the "
+                                     "bridge switches subtasks (the same sim tick on every run).", **ro)
         status_period = declare(self, "status_period_s", 1.0, "Seconds between periodic PolicyStatus messages.")
         self._max_observation_age_s = declare(
             self, "max_observation_age_s", 0.5, "Observations older than this (s) count as stale in diagnostics."
@@ -268,9 +271,14 @@ class PolicyNode(Node):
         self._publish_status()
 
     def _on_episode_status(self, msg: EpisodeStatus) -> None:
+        said = msg.instruction.strip()
         with self._lock:
             if self._episode_id is not None and msg.episode_id != self._episode_id:
                 self._reset_locked(f"sim episode {msg.episode_id} started")
+            elif self._from_episode and said != self._instruction:
+                self._reset_locked(f"subtask {msg.current_subtask + 1}: {said!r}")
+            if self._from_episode:
+                self._instruction = said
             self._episode_id, self._episode_seed = msg.episode_id, int(msg.seed)
             self._episode_start_ns = stamp_ns(msg.header.stamp) - round(msg.elapsed_s * 1e9)
 

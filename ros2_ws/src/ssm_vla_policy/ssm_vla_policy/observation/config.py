@@ -22,6 +22,9 @@ class IngestConfig:
     output_height: int = 224
     rate_hz: float = 10.0  # at most this many Observations per second
     slop_s: float = 0.02  # largest |camera stamp - reference| (and rgb-depth gap) accepted
+    # largest |joint-state stamp - reference|; < 0: slop_s. A lock-step sim sets it near 0: the set waits for
+    # its own tick's state, so an observation never depends on which of the two messages came first.
+    state_slop_s: float = -1.0
     max_age_s: float = 0.5  # a stream whose newest stamp is older than this stops Observations
     frame_buffer: int = 10  # frames kept per stream while waiting for the rest of a set
     publish_viewer_images: bool = True  # observation/<camera>/... for viewers (only when subscribed)

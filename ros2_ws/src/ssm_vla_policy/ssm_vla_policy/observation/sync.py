@@ -85,7 +85,8 @@ class ApproximateTimeSync:
     """Buffers camera frames and joint states and forms matched sets by the rule in the module doc."""
 
     def __init__(self, cameras: Sequence[str], slop_s: float, max_age_s: float, rate_hz: float | None = None,
-                 depth: bool = True, frame_buffer: int = 10, state_buffer: int = 400):
+                 depth: bool = True, frame_buffer: int = 10, state_buffer: int = 400,
+                 state_slop_s: float | None = None):
         if not cameras:
             raise ValueError("the camera set is empty")
         if len(set(cameras)) != len(cameras):
@@ -97,6 +98,9 @@ class ApproximateTimeSync:
         if frame_buffer < 1 or state_buffer < 1:
             raise ValueError("buffers must hold at least one message")
         self.slop_s, self.max_age_s, self.rate_hz, self.depth = slop_s, max_age_s, rate_hz, depth
+        # Largest |state stamp - reference|: slop_s, or (lock-step sim, where frames are stamped with a state tick)
+        # almost 0, so the set waits for its own tick's state rather than taking the one before when it came first.
+        self.state_slop_s = slop_s if state_slop_s is None else state_slop_s
         self._frame_buffer = frame_buffer
         self._cameras = {name: _Camera() for name in cameras}
         self._states: deque = deque(maxlen=state_buffer)
@@ -177,15 +181,15 @@ class ApproximateTimeSync:
 
         middle = (max(stamps) + min(stamps)) / 2
         state = self._nearest_state(middle)
-        if state is None or abs(state[0] - middle) > self.slop_s:
-            if self._newest_state is None or (self._newest_state < middle + self.slop_s and
+        if state is None or abs(state[0] - middle) > self.state_slop_s:
+            if self._newest_state is None or (self._newest_state < middle + self.state_slop_s and
                                               now - self._newest_state <= self.max_age_s):
                 # A nearer state may still be on its way (or the first one: a subscription can match
                 # after the camera's did): wait for it. problems() reports a state stream that is missing.
                 self.waiting_for_state = True
                 return None
             nearest = "none received" if state is None else f"nearest {state[0]:.3f} s"
-            self._refuse(f"joint state: none within slop {self.slop_s:g} s of the camera set at {middle:.3f} s "
+            self._refuse(f"joint state: none within slop {self.state_slop_s:g} s of the camera set at {middle:.3f} s "
                          f"({nearest})")
             self._decide(chosen, "dropped")
             return None
