@@ -101,7 +101,7 @@ def test_a_rollout_gif_has_a_frame_per_two_observations_and_the_report_links_eve
 
 
 @pytest.mark.ros
-def test_the_harness_scores_the_scripted_experts_chains_and_resumes_a_run(tmp_path):
+def test_the_harness_scores_the_scripted_experts_chains_resumes_and_runs_graphs_side_by_side(tmp_path):
     out = tmp_path / "eval"
     args = ["eval", "--policy", "expert", "--chain-length", "2", "--variant", "A", "--seed", "3", "--out", str(out),
             "--json"]
@@ -121,3 +121,9 @@ def test_the_harness_scores_the_scripted_experts_chains_and_resumes_a_run(tmp_pa
         assert outcomes == [True] * c["completed"] + ([False] if c["completed"] < 2 else [])
     lines = (out / "chains.jsonl").read_text().splitlines()
     assert [json.loads(line)["seed"] for line in lines] == [3, 4]
+    # Lock-step repeats exactly, so two graphs side by side give the same chains as one graph did (sim times too).
+    parallel = ssm_vla(*args[:-3], "--out", str(tmp_path / "parallel"), "--json", "--chains", "2", "--workers", "2",
+                       timeout=600)
+    assert parallel.returncode == 0, parallel.stderr[-2000:]
+    assert [c["subtasks"] for c in single_json_object(parallel.stdout)["chain_results"]] == [
+        c["subtasks"] for c in chains]

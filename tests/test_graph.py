@@ -66,6 +66,17 @@ def test_in_lockstep_the_bridge_and_the_policy_agree_on_what_an_inference_costs(
     assert "lockstep_latency_s" not in realtime.node("policy").parameters
 
 
+def test_lockstep_takes_every_race_between_topics_out_of_the_graph():
+    graph = build_graph(GraphOptions(timing_mode="lockstep", checkpoint="/ckpt", policy_latency_s=0.05))
+    assert graph.node("camera_ingest").parameters["state_slop_s"] < 1e-5  # the frames' own tick, not the one before
+    assert graph.node("executor").parameters["lockstep_chunk_delay_s"] == pytest.approx(0.06)  # latency + 2 ticks
+    expert = build_graph(GraphOptions(timing_mode="lockstep", expert_policy=True))
+    assert expert.node("executor").parameters["lockstep_chunk_delay_s"] == pytest.approx(0.01)
+    realtime = build_graph(GraphOptions(checkpoint="/ckpt"))
+    assert "lockstep_chunk_delay_s" not in realtime.node("executor").parameters
+    assert "state_slop_s" not in realtime.node("camera_ingest").parameters
+
+
 def test_camera_size_sets_the_frames_camera_ingest_publishes():
     assert build_graph(GraphOptions(camera_size=128)).node("camera_ingest").parameters == {
         "use_sim_time": True, "output_width": 128, "output_height": 128}

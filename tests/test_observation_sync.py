@@ -192,6 +192,17 @@ def test_a_set_waits_for_a_joint_state_still_on_its_way():
     assert sync.match(now=1.0).state == "late"
 
 
+def test_with_a_zero_state_slop_a_set_waits_for_its_own_ticks_state_not_the_one_before():
+    # Lock-step sim: frames carry a state tick's stamp; which of the two topics arrives first must not matter.
+    sync = make(state_slop_s=1e-6)
+    states(sync, 0.0, 0.995)  # the tick before the frames' is 5 ms off, within slop_s
+    frame(sync, "scene", 1.0)
+    frame(sync, "wrist", 1.0)
+    assert sync.match(now=1.0) is None and sync.waiting_for_state
+    sync.add_state(1.0, "own tick")
+    assert sync.match(now=1.0).state == "own tick"
+
+
 def test_frames_before_the_first_joint_state_wait_for_it():
     sync = make()
     frame(sync, "scene", 0.25)
