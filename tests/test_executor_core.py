@@ -55,6 +55,17 @@ def test_without_a_chunk_the_arm_holds_where_it_is():
     assert np.allclose(loop.commands[-1], HOME) and loop.results[-1].state == State.IDLE
 
 
+def test_an_arm_pushed_past_a_joint_limit_is_held_just_inside_it():
+    # Contact can push a joint past its limit (it happened in the sim): holding "where it is" would be a
+    # command the driver refuses on every cycle, and the arm would never move again.
+    loop = Loop()
+    loop.arm[4] = 1.25  # joint5's limit is 1.22
+    loop.run(0.1)
+    upper = loop.core.description.arm[4].upper - loop.core.config.safety.joint_margin_rad
+    assert all(c[4] <= upper + 1e-12 for c in loop.commands)
+    assert loop.commands[-1][4] == pytest.approx(upper) and loop.results[-1].state in (State.IDLE, State.HOLDING)
+
+
 def test_a_chunk_is_tracked_within_the_limits():
     loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))  # one chunk covers the whole move
     loop.run(0.05)

@@ -174,9 +174,12 @@ class ExecutorCore:
                 reason = drift.detail
                 noted.append(drift)
         if self._needs_reset:
-            self.trajectory.reset(measured)
+            # Hold where the arm is, but never outside its limits: contact can push a joint past one (the sim
+            # does), and a hold there would be refused by the driver on every cycle.
+            start = self._within_limits(measured)
+            self.trajectory.reset(start)
             self._sent.clear()
-            self._sent.extend([measured.copy(), measured.copy()])
+            self._sent.extend([start.copy(), start.copy()])
             self._needs_reset = False
             self.state = State.HOLDING if reason else State.IDLE
 
@@ -212,7 +215,7 @@ class ExecutorCore:
         action = self.safety.respond(violations)
         if action is not Action.SEND:
             self._count(violations)
-            held = self._sent[1].copy()
+            held = self._within_limits(self._sent[1])
             self.trajectory.reset(held)  # replan from the held target, at rest
             self._drop_chunks()
             self.state = State.ESTOP if action is Action.ESTOP else State.HOLDING
@@ -222,6 +225,15 @@ class ExecutorCore:
         return CycleResult(self.state, command if self.safety.sends_commands else None, noted + violations, reason)
 
     # -- helpers ------------------------------------------------------------------------------
+    def _within_limits(self, target: np.ndarray) -> np.ndarray:
+        """`target` with each arm joint moved inside [lower + margin, upper - margin], the gripper into its range."""
+        out = np.array(target, dtype=float)
+        margin = self.config.safety.joint_margin_rad
+        for i, limits in enumerate(self.description.arm):
+            out[i] = min(max(out[i], limits.lower + margin), limits.upper - margin)
+        out[6] = min(max(out[6], 0.0), self.description.gripper_max_opening)
+        return out
+
     def _follow(self, now_s: float) -> None:
         times, positions = self.aggregator.targets(now_s)
         if len(times):
