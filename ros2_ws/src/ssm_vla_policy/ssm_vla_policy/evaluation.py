@@ -80,6 +80,7 @@ class RunFigures:
     """What the harness measured of the graph while it ran (beyond success)."""
 
     chunk_latency_ms: list[float] = field(default_factory=list)  # observation -> chunk ready, per chunk
+    stage_ms: dict[str, list[float]] = field(default_factory=dict)  # the same, per stage (wait, encode, ...)
     late_chunk_holds: int = 0
     holds: int = 0
 
@@ -88,13 +89,16 @@ class RunFigures:
             return {"latency_p50_ms": None, "latency_p99_ms": None, "chunks": 0}
         values = np.array(self.chunk_latency_ms)
         return {"latency_p50_ms": round(float(np.percentile(values, 50)), 2),
-                "latency_p99_ms": round(float(np.percentile(values, 99)), 2), "chunks": len(values)}
+                "latency_p99_ms": round(float(np.percentile(values, 99)), 2), "chunks": len(values),
+                "stage_p50_ms": {k: round(float(np.median(v)), 2) for k, v in self.stage_ms.items()}}
 
 
 def merge_figures(parts: Sequence[RunFigures]) -> RunFigures:
     merged = RunFigures()
     for part in parts:
         merged.chunk_latency_ms += part.chunk_latency_ms
+        for stage, values in part.stage_ms.items():
+            merged.stage_ms.setdefault(stage, []).extend(values)
         merged.late_chunk_holds += part.late_chunk_holds
         merged.holds += part.holds
     return merged
@@ -157,6 +161,8 @@ class Evaluator(GraphOperator):
     def _on_chunk(self, msg: ActionChunk) -> None:
         if self._counting:
             self.figures.chunk_latency_ms.append(1e3 * sum(t.duration_s for t in msg.timing))
+            for t in msg.timing:
+                self.figures.stage_ms.setdefault(t.stage, []).append(1e3 * t.duration_s)
 
     def _counter(self, key: str) -> int:
         return int(self.diagnostic_value(EXECUTOR_SAFETY, key, "0") or 0)
