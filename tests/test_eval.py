@@ -11,7 +11,11 @@ from PIL import Image
 from ssm_vla_policy.eval_report import RolloutFrame, write_html, write_rollout_gif, write_task_bars
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult, average_length, per_task, success_after, summary
 from ssm_vla_policy.evaluation import plan_chains
+from ssm_vla.robot.description import HOME_ARM_POSITIONS
+from ssm_vla.robot.kinematics import PiperKinematics
+from ssm_vla_policy.execution.safety import WorkspaceBox
 from ssm_vla_policy.inference.schedule import NewestSlot, ReplanSchedule
+from ssm_vla_policy.inference.workspace import keep_in_workspace
 
 
 def chain(seed: int, outcomes: list[bool], tasks=("open_drawer", "put_ball_in_box", "lift_blue_block")):
@@ -82,6 +86,22 @@ def test_the_newest_observation_replaces_one_still_waiting_for_the_worker():
     assert slot.put(1) is None
     assert slot.put(2) == 1  # 1 was never started: dropped
     assert slot.take(0.1) == 2 and slot.take(0.01) is None
+
+
+def test_a_chunk_that_dips_below_the_workspace_floor_is_moved_just_inside_it_and_the_rest_kept():
+    kinematics = PiperKinematics()
+    start = kinematics.forward(np.asarray(HOME_ARM_POSITIONS))[:3, 3]
+    box = WorkspaceBox()
+    rows = np.zeros((10, 7))
+    rows[:, 2] = (box.z_min - 0.01 - start[2]) / 5  # down to 1 cm below the floor by row 5, then 1 cm further
+    rows[:, 0], rows[:, 6] = 0.002, 0.03
+    out, moved = keep_in_workspace(rows, "ee_delta@1", np.asarray(HOME_ARM_POSITIONS), kinematics, box)
+    path = start + np.cumsum(out[:, :3], axis=0)
+    assert moved == 6 and np.all(path[:, 2] >= box.z_min) and path[-1, 2] == pytest.approx(box.z_min + 0.001)
+    assert np.allclose(path[:4], start + np.cumsum(rows[:4, :3], axis=0))  # rows above the floor unchanged
+    assert np.allclose(out[:, [0, 1, 3, 4, 5, 6]], rows[:, [0, 1, 3, 4, 5, 6]])  # x, rotation, gripper as asked
+    same, none = keep_in_workspace(rows, "joint_absolute@1", np.asarray(HOME_ARM_POSITIONS), kinematics, box)
+    assert none == 0 and np.array_equal(same, rows)
 
 
 def test_a_rollout_gif_has_a_frame_per_two_observations_and_the_report_links_every_gif(tmp_path):

@@ -26,6 +26,7 @@ from ssm_vla.vla import (
     VlaTrainingError,
     load_vla,
 )
+from ssm_vla.robot.description import load_description
 from ssm_vla.vla.checkpoint import VlaRunError
 from ssm_vla.vla.data import VlaDataError
 from ssm_vla.vla.visualize import visualize
@@ -166,6 +167,14 @@ def frame(stamp: int, size: int = 64, seed: int = 0) -> Frame:
 def loaded(run_dir) -> Policy:
     image, language = vla_encoders()
     return Policy.load(run_dir, image_encoder=image, language_encoder=language)
+
+
+def test_the_gripper_column_stays_within_the_grippers_range_whatever_the_model_says(trained):
+    # A regressed "closed" comes out a hair below 0, and the executor refuses a whole chunk for it.
+    policy = loaded(trained.run_dir)
+    for push in (-20.0, 20.0):  # noise far out on either side drives the opening past both ends
+        actions = policy.infer([frame(0), frame(1)], "lift the blue block", noise=torch.full((1, 10, 7), push)).actions
+        assert np.all((actions[:, 6] >= 0.0) & (actions[:, 6] <= load_description().gripper_max_opening))
 
 
 def test_the_policy_gives_a_denormalised_chunk_plan_frame_and_timings(trained):

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ssm_vla.robot.description import load_description
 from ssm_vla.training.checkpoint import Checkpoint
 from ssm_vla.vla.checkpoint import open_checkpoint
 from ssm_vla.vla.config import VlaConfig, VlaError, vla_config_from_mapping
@@ -113,6 +114,7 @@ class Policy:
         if compile and self._head is not None:
             self._head = torch.compile(self._head, dynamic=False)
         self.encoded_frames = 0  # frames run through the image encoder (the rest came from the ring buffer)
+        self._gripper_max = load_description().gripper_max_opening  # every action space ends with the opening
 
     @classmethod
     def load(cls, path: str | Path, device: str = "cpu", expected: Mapping[str, Any] | None = None,
@@ -220,6 +222,9 @@ class Policy:
         trunk = time.perf_counter()
         chunk = self._sample(states, noise)
         actions = self.model.normalizer.denormalize_actions(chunk)[0].double().cpu().numpy()
+        # "Closed" is an opening of 0 in the data; a regressed or sampled one comes out a hair either side of it,
+        # and an executor rightly refuses a whole chunk for -0.1 mm. Clip to the gripper's physical range.
+        actions[:, -1] = np.clip(actions[:, -1], 0.0, self._gripper_max)
         head = time.perf_counter()
         frame_rgb = frame_depth = None
         if predict_frame and states.vision is not None:

@@ -27,12 +27,16 @@ from std_msgs.msg import String
 from std_srvs.srv import SetBool
 
 from ssm_vla.action_space import get_action_space
+from ssm_vla.config import ConfigError
 from ssm_vla.interface import CAMERA_NAMES, STACK
+from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, LatentPlan, Observation, PolicyStatus, StageTiming
 from ssm_vla_msgs.srv import SetInstruction
 from ssm_vla_policy.chunk_messages import chunk_message
+from ssm_vla_policy.execution.safety import WorkspaceBox
 from ssm_vla_policy.inference.observations import ObservationError, frame_from_observation, stamp_ns
 from ssm_vla_policy.inference.schedule import LatencyWindow, NewestSlot, ReplanSchedule
+from ssm_vla_policy.inference.workspace import keep_in_workspace
 from ssm_vla_policy.node_runtime import (
     ERROR,
     OK,
@@ -112,6 +116,17 @@ class PolicyNode(Node):
         self._max_observation_age_s = declare(
             self, "max_observation_age_s", 0.5, "Observations older than this (s) count as stale in diagnostics."
         )
+        box = WorkspaceBox()  # the executor's defaults: give both nodes the same values when changing them
+        try:
+            self._workspace = WorkspaceBox(
+                x=tuple(declare(self, "workspace_x", list(box.x), "TCP x range (m, base_link) chunks are kept in.", **ro)),
+                y=tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link) chunks are kept in.", **ro)),
+                z_min=declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m) chunks are kept above.", **ro),
+                z_max=declare(self, "workspace_z_max", box.z_max, "Highest TCP z (m) chunks are kept below.", **ro))
+        except ConfigError as exc:
+            raise NodeConfigError(str(exc)) from None
+        self._kinematics = PiperKinematics()
+        self._rows_moved_into_workspace = 0
         if threads < 0 or replan_every < 0 or self._latency_s < 0:
             raise NodeConfigError(f"threads, replan_every and lockstep_latency_s must be >= 0; got {threads}, "
                                   f"{replan_every}, {self._latency_s}")
@@ -337,8 +352,11 @@ class PolicyNode(Node):
                                        f"{type(exc).__name__}: {exc}")
                     self._acknowledge(job.stamp)
                 continue
+            result.actions, moved = keep_in_workspace(result.actions, result.action_space, job.history[-1].proprio[:6],
+                                                      self._kinematics, self._workspace)
             ready = time.monotonic()
             with self._lock:
+                self._rows_moved_into_workspace += moved
                 if job.epoch != self._epoch:
                     continue  # reset or paused meanwhile
                 result.timings_ms = {"wait": 1e3 * (started - job.arrived), **result.timings_ms}
@@ -446,6 +464,7 @@ class PolicyNode(Node):
                                                                     "device": self._device})
         with self._lock:
             values = {"chunks_published": self._chunks, "observations_dropped": self._dropped,
+                      "rows_moved_into_workspace": self._rows_moved_into_workspace,
                       "observations_passed_over": self._passed_over, "errors": self._errors,
                       "replan_every": self._schedule.replan_every}
         for name, window in (("inference", self._inference_ms), ("observation_to_chunk", self._obs_to_chunk_ms)):
