@@ -52,7 +52,7 @@ def test_policy_options_become_policy_parameters():
                                      instruction="put the pink ball into the box"))
     assert graph.node("policy").parameters == {
         "checkpoint": "/ckpt", "device": "cuda:0", "instruction": "put the pink ball into the box",
-        "replan_every": 0, "publish_visual_cot": False, "threads": 0, "flow_noise": "sampled"}
+        "replan_every": 0, "publish_visual_cot": False, "threads": 0, "flow_noise": "zero"}
 
 
 def test_in_lockstep_the_bridge_and_the_policy_agree_on_what_an_inference_costs():

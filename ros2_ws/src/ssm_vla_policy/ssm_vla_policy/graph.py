@@ -77,7 +77,8 @@ class GraphOptions:
     # sim evaluation: the policy takes each subtask's instruction from the bridge's episode status (no race with
     # the instruction topic, so a lock-step run repeats exactly)
     instruction_from_episode: bool = False
-    flow_noise: str = "sampled"  # the flow head's starting noise: "sampled" or "zero" (policy_node's parameter)
+    # the flow head's starting noise: "zero" (11/20 against 3/20 sampled on variant B's tuning seeds) or "sampled"
+    flow_noise: str = "zero"
     policy_threads: int = 0  # torch threads of the policy; 0: torch's default
 
 

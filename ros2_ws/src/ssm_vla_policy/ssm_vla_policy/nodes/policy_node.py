@@ -101,9 +101,10 @@ class PolicyNode(Node):
         observation_period = declare(self, "observation_period_s", 1.0 / INGEST_DEFAULTS.rate_hz,
                                      "Seconds between Observations (camera_ingest's rate); the checkpoint's history "
                                      "and chunk rows must be this far apart. 0: not checked.", **ro)
-        self._flow_noise = declare(self, "flow_noise", "sampled",
-                                   "Start of the flow head's Euler integration: 'sampled' (Gaussian, seeded by the sim "
-                                   "episode and time) or 'zero' (the deterministic mode-seeking chunk).", **ro)
+        self._flow_noise = declare(self, "flow_noise", "zero",
+                                   "Start of the flow head's Euler integration: 'zero' (deterministic; chosen on "
+                                   "variant B, docs/EVALUATION.md) or 'sampled' (Gaussian, seeded by the sim episode "
+                                   "and time).", **ro)
         self._latency_s = declare(self, "lockstep_latency_s", 0.0,
                                   "Lock-step sim only: sim seconds an inference takes; a chunk is published once the "
                                   "clock reaches its observation's stamp plus this. 0: as soon as it is ready.", **ro)
