@@ -201,7 +201,10 @@ def test_when_the_policy_dies_mid_motion_the_arm_decelerates_within_its_limits_a
     spin_until(ros_node, lambda: False, 0.5)
     policy.kill()  # no goodbye: chunks just stop
     killed_at = len(commands)
-    spin_until(ros_node, lambda: False, 2.5)
+    killed_stamp = stamp_of(commands[-1])
+    # 2.5 s of the arm's (sim) time after the kill; a loaded machine may take longer in wall time to deliver them
+    assert spin_until(ros_node, lambda: stamp_of(commands[-1]) - killed_stamp >= 2.5, 20), \
+        f"commands stopped {stamp_of(commands[-1]) - killed_stamp:.2f} s after the policy died"
     after = commands[killed_at - 5:]
     t = np.array([stamp_of(c) for c in after])
     q = np.array([c.position[0] for c in after])

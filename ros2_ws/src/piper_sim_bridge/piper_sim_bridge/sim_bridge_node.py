@@ -273,7 +273,7 @@ class SimBridgeNode(Node):
                     if not self.context.ok():  # shutting down (SIGINT/SIGTERM): the loop ends with it
                         return
                     raise
-            if frame:
+            if frame and "action_chunk" in self._wait_for:
                 self._unanswered.append(now_s)
             for stream in self._wait_for:
                 if self._world.sim_time != now_s:  # a reset during the last wait: this tick is gone
