@@ -68,7 +68,7 @@ class Collector(GraphOperator):
     def _expert_state(self, episode_id: int) -> tuple[str, str]:
         """("running" | "finished" | "failed", message) of the expert for this episode."""
         status = self.diagnostics.get(EXPERT_DIAGNOSTIC)
-        if status is None or {kv.key: kv.value for kv in status.values}.get("episode") != str(episode_id):
+        if status is None or self.diagnostic_value(EXPERT_DIAGNOSTIC, "episode") != str(episode_id):
             return "running", ""
         if status.message.startswith("failed"):
             return "failed", status.message

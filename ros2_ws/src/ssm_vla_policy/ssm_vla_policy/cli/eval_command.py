@@ -17,6 +17,21 @@ from ssm_vla_policy.graph import GraphOptions, build_graph
 DEFAULT_SEED = 100_000  # far from every collection seed (A: 0.., B: 1000.., C: 2000..): no start seen in training
 
 
+def policy_for_graph(name_or_path: str) -> tuple[Path, int]:
+    """(the policy's checkpoint directory, the frame size camera_ingest must publish for it), or a CliError
+    (exit 2) naming the checkpoint and the problem."""
+    from ssm_vla.vla.config import VlaError
+    from ssm_vla.vla.policy import read_deployment_spec
+    from ssm_vla.vla.pretrained import resolve_policy
+
+    try:
+        checkpoint = resolve_policy(name_or_path).resolve()
+        spec = read_deployment_spec(checkpoint)
+    except VlaError as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    return checkpoint, spec.camera_size[spec.cameras[0]][0]  # what the policy was trained on
+
+
 def _instructions(path: str | None) -> dict[str, list[str]] | None:
     if not path:
         return None
@@ -91,19 +106,10 @@ def _handler(args: argparse.Namespace) -> CommandResult:
 
     if args.chains < 1 or args.chain_length < 1 or args.workers < 1:
         raise CliError("--chains, --chain-length and --workers must be at least 1", exit_code=2)
-    camera_size = 0
     args.checkpoint_path = ""
     if args.policy == "model":
-        from ssm_vla.vla.config import VlaError
-        from ssm_vla.vla.policy import read_deployment_spec
-        from ssm_vla.vla.pretrained import resolve_policy
-
-        try:
-            args.checkpoint_path = str(resolve_policy(args.checkpoint).resolve())
-            spec = read_deployment_spec(args.checkpoint_path)
-        except VlaError as exc:
-            raise CliError(str(exc), exit_code=2) from None
-        camera_size = spec.camera_size[spec.cameras[0]][0]  # camera_ingest publishes what the policy was trained on
+        checkpoint, camera_size = policy_for_graph(args.checkpoint)
+        args.checkpoint_path = str(checkpoint)
     else:
         camera_size = args.camera_size
     # the checkpoint first: planning imports the sim (pybullet says hello on stderr)

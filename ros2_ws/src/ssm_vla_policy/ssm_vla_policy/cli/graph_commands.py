@@ -86,15 +86,9 @@ def _launch_handler(args: argparse.Namespace) -> CommandResult:
 
 def _demo_handler(args: argparse.Namespace) -> CommandResult:
     """The main job on its defaults: the bundled policy drives the sim arm through one task, closed loop."""
-    from ssm_vla.vla.config import VlaError
-    from ssm_vla.vla.policy import read_deployment_spec
-    from ssm_vla.vla.pretrained import resolve_policy
+    from ssm_vla_policy.cli.eval_command import policy_for_graph
 
-    try:
-        checkpoint = resolve_policy(args.checkpoint).resolve()
-        spec = read_deployment_spec(checkpoint)
-    except VlaError as exc:
-        raise CliError(str(exc), exit_code=2) from None
+    checkpoint, camera_size = policy_for_graph(args.checkpoint)
     from ssm_vla_policy.eval_report import write_rollout_gif, write_rollout_strip
     from ssm_vla_policy.evaluation import EvalLimits, plan_chains, run_chains_on_graph
 
@@ -105,7 +99,7 @@ def _demo_handler(args: argparse.Namespace) -> CommandResult:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", checkpoint=str(checkpoint),
-                                     scene_variant=args.variant, camera_size=spec.camera_size[spec.cameras[0]][0],
+                                     scene_variant=args.variant, camera_size=camera_size,
                                      publish_visual_cot=True, instruction_from_episode=True))
     print(describe_graph(graph), file=sys.stderr)
     print(f"instruction: {chain.instructions[0]!r} (task {chain.tasks[0]}, variant {args.variant}, seed {args.seed})",

@@ -147,7 +147,7 @@ class PolicyNode(Node):
         self._inference_ms = LatencyWindow()
         self._obs_to_chunk_ms = LatencyWindow()
         self._last_inference_s = self._observation_age_s = 0.0
-        self._held: list = []  # finished results waiting for the lock-step clock: (release_ns, publish)
+        self._held: list = []  # finished results waiting for the lock-step clock: (release_ns, job, messages)
         self._policy = None
         self._spec = None
         self._policy_reset_pending = False  # the worker clears the policy's frame buffer before its next job
