@@ -117,25 +117,25 @@ def test_reset_starts_the_requested_episode_and_reports_it(realtime):
 
 
 def test_the_same_reset_gives_the_same_start_bit_for_bit(realtime):
-    def state_ticks_after(response, ticks: int) -> JointState:
+    def states_by_tick(response) -> dict[int, JointState]:
+        """The states of the first 0.1 s after the reset, keyed by tick since its start. A busy test
+        process may miss a few of them (200 Hz into a depth-50 queue); the ticks both runs saw compare."""
         start = response.status.header.stamp.sec + response.status.header.stamp.nanosec * 1e-9
-        wanted = start + ticks * 0.005
-
-        def arrived():
-            return any(abs(stamp_of(s) - wanted) < 1e-6 for s in realtime.states)
-
-        assert spin_until(realtime.node, arrived, 10)
-        return next(s for s in realtime.states if abs(stamp_of(s) - wanted) < 1e-6)
+        assert spin_until(realtime.node, lambda: any(stamp_of(s) >= start + 0.1 for s in realtime.states), 10)
+        return {round((stamp_of(s) - start) / 0.005): s for s in realtime.states if start <= stamp_of(s) <= start + 0.1}
 
     runs = []
     for _ in range(2):
         response = realtime.reset(["stack_blocks"], 3, "C")
         assert response.success
-        runs.append([state_ticks_after(response, ticks) for ticks in (0, 20)])  # the start, and 0.1 s on
-    (start_a, later_a), (start_b, later_b) = runs
-    assert stamp_of(start_b) > stamp_of(later_a)  # sim time keeps moving forward across resets
-    for a, b in ((start_a, start_b), (later_a, later_b)):
-        assert list(a.position) == list(b.position) and list(a.velocity) == list(b.velocity)
+        runs.append(states_by_tick(response))
+    first, second = runs
+    assert min(stamp_of(s) for s in second.values()) > max(stamp_of(s) for s in first.values())  # time goes on
+    common = sorted(set(first) & set(second))
+    assert len(common) >= 10, f"only ticks {common} arrived in both runs"
+    for tick in common:
+        a, b = first[tick], second[tick]
+        assert list(a.position) == list(b.position) and list(a.velocity) == list(b.velocity), f"tick {tick}"
 
 
 def test_a_reset_that_cannot_be_done_is_refused_with_the_reason(realtime):

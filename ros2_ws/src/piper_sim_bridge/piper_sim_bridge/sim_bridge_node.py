@@ -161,9 +161,14 @@ class SimBridgeNode(Node):
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="sim-loop", daemon=True)
         self._thread.start()
-        if not first.done.wait(RESET_TIMEOUT_S) or not first.result[0]:
-            self._stop.set()
-            raise NodeConfigError(f"first episode: {first.result[1] if first.result else 'timed out'}")
+        try:
+            if not first.done.wait(RESET_TIMEOUT_S) or not first.result[0]:
+                raise NodeConfigError(f"first episode: {first.result[1] if first.result else 'timed out'}")
+        except BaseException:
+            # Also a SIGINT that lands before the first episode is up: nobody holds this half-made
+            # node to destroy it, and a sim loop left running would die with the interpreter mid-tick.
+            self._stop_loop()
+            raise
         self.get_logger().info(f"{self._mode} mode, variant {self._variant}; {first.result[1]}")
 
     # -- inputs ----------------------------------------------------------------------------------
@@ -370,13 +375,16 @@ class SimBridgeNode(Node):
                                               {"waiting_s": f"{time.monotonic() - self._waiting_since:.1f}"}))
         return statuses
 
-    def destroy_node(self) -> None:
+    def _stop_loop(self) -> None:
         self._stop.set()
         self._barrier.reset()
         if self._thread.is_alive():
             self._thread.join(5.0)
         with self._lock:
             self._world.close()
+
+    def destroy_node(self) -> None:
+        self._stop_loop()
         super().destroy_node()
 
 
