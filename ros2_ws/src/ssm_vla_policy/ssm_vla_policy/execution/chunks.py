@@ -86,7 +86,8 @@ def plan_chunk(
             result = kinematics.inverse(pose, q, rest=HOME_ARM_POSITIONS)
             if not result.success:
                 raise ChunkRejected(f"step {i}: no IK solution for the TCP at {np.round(pose[:3, 3], 3).tolist()} "
-                                    f"(residual {result.position_error * 1000:.1f} mm)")
+                                    f"(residual {result.position_error * 1000:.1f} mm, "
+                                    f"{np.degrees(result.rotation_error):.1f} deg)")
             q = result.q
             targets[i, :6] = q
         targets[:, 6] = actions[:, 6]
