@@ -62,6 +62,12 @@ class Watch:
         self.enable_pub.publish(Bool(data=on))
         self.spin(0.3)
 
+    def enable_at_home(self) -> None:
+        """Enabled, and a fresh episode: the arm back at home from wherever it sagged while limp (disabled)."""
+        self.enable()
+        assert self.reset(["put_ball_in_box"], 0, "A").success
+        self.spin(0.5)
+
     def reset(self, tasks, seed, variant) -> ResetEpisode.Response:
         assert spin_until(self.node, self.reset_client.service_is_ready, 20)
         future = self.reset_client.call_async(ResetEpisode.Request(tasks=list(tasks), seed=seed, variant=variant))

@@ -7,7 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from piper_sim_bridge.driver_interface import CommandRejected, joint_state_fields, parse_joint_command
+from piper_sim_bridge.driver_interface import (
+    CommandRejected,
+    command_layout_problem,
+    joint_state_fields,
+    parse_joint_command,
+)
 from piper_sim_bridge.world import JointTarget, RobotState
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, load_description
@@ -27,14 +32,29 @@ def test_a_full_command_sets_every_joint_and_the_gripper():
     assert target.arm.tolist() == GOOD[:6] and target.gripper == 0.05
 
 
-def test_joints_are_matched_by_name_not_by_order():
-    order = [6, 5, 4, 3, 2, 1, 0]
+def test_arm_joints_are_matched_by_name_and_the_gripper_read_from_index_six():
+    order = [5, 4, 3, 2, 1, 0, 6]
     target = parse([NAMES[i] for i in order], [GOOD[i] for i in order])
     assert target.arm.tolist() == GOOD[:6] and target.gripper == 0.05
 
 
-def test_a_command_without_the_gripper_keeps_the_gripper_target():
-    assert parse(NAMES[:6], GOOD[:6]).gripper == PREVIOUS.gripper
+def test_the_gripper_is_read_from_index_six_whatever_its_name_as_the_driver_does():
+    names = ["gripper", *NAMES[1:6], "joint1"]
+    target = parse(names, [GOOD[6], *GOOD[1:6], 0.03])
+    assert target.gripper == 0.03 and target.arm[0] == 0.03  # joint1's value went to the gripper too
+    assert "index 6, which holds 'joint1'" in command_layout_problem(names)
+
+
+def test_the_canonical_layout_has_no_layout_problem():
+    assert command_layout_problem(NAMES) is None
+
+
+def test_a_command_without_a_seventh_position_closes_the_gripper_as_the_driver_does():
+    assert parse(NAMES[:6], GOOD[:6]).gripper == 0.0
+
+
+def test_a_command_without_velocities_moves_at_full_speed_as_the_driver_does():
+    assert parse().speed_fraction == 1.0
 
 
 def test_the_gripper_entry_carries_speed_percent_and_force():
@@ -53,17 +73,17 @@ def test_the_gripper_entry_carries_speed_percent_and_force():
     (NAMES, GOOD[:6] + [math.inf], (), "non-finite position"),
     (NAMES, [3.0] + GOOD[1:], (), "joint1 target 3.0000 rad outside"),
     (NAMES, GOOD[:4] + [1.3] + GOOD[5:], (), "joint5 target"),
-    (NAMES, GOOD[:6] + [0.08], (), "gripper opening 0.0800 m outside"),
+    (NAMES, GOOD[:6] + [0.08], (), r"gripper opening 0.0800 m \(position\[6\]\) outside"),
     (NAMES, GOOD[:6] + [-0.01], (), "gripper opening"),
-    (NAMES, GOOD, [0.0] * 6 + [150.0], "speed percent 150.0 outside"),
+    (NAMES, GOOD, [0.0] * 6 + [150.0], r"speed percent 150.0 \(velocity\[6\]\) outside"),
 ])
 def test_a_bad_command_is_rejected_whole_with_its_reason(names, positions, velocities, reason):
     with pytest.raises(CommandRejected, match=reason):
         parse(names, positions, velocities)
 
 
-def test_joint_states_carry_seven_positions_and_six_velocities_and_efforts():
-    state = RobotState(np.arange(6.0), np.ones(6), np.full(6, 2.0), 0.04, 0.0)
+def test_joint_states_carry_seven_positions_six_velocities_and_seven_efforts_as_the_driver_does():
+    state = RobotState(np.arange(6.0), np.ones(6), np.full(6, 2.0), 0.04, 0.0, 1.5)
     names, position, velocity, effort = joint_state_fields(state)
     assert names == NAMES and position == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 0.04]
-    assert len(velocity) == 6 and len(effort) == 6
+    assert len(velocity) == 6 and effort == [2.0] * 6 + [1.5]

@@ -131,6 +131,11 @@ def test_the_harness_scores_the_scripted_experts_chains_resumes_and_runs_graphs_
     assert done.returncode == 0, done.stderr[-2000:]
     report = single_json_object(done.stdout)
     assert report["resumed_chains"] == 1 and report["chains"] == 2
+    # the latency covers both runs' chunks, and a rerun with nothing left to do keeps it
+    assert report["chunks"] > single_json_object(first.stdout)["chunks"] > 0
+    again = single_json_object(ssm_vla(*args, "--chains", "2", timeout=600).stdout)
+    assert again["resumed_chains"] == 2 and again["chunks"] == report["chunks"]
+    assert again["latency_p99_ms"] == report["latency_p99_ms"]
     chains = report["chain_results"]
     assert report["avg_len"] == pytest.approx(np.mean([c["completed"] for c in chains]))
     assert report["success_after"] == [np.mean([c["completed"] >= k for c in chains]) for k in (1, 2)]

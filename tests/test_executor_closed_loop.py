@@ -16,19 +16,28 @@ from piper_sim_bridge.task_suite import load_suite
 from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from ssm_vla.interface import DRIVER_JOINT_NAMES
+from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics, top_down_rotation
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.ament import find_executable
 from ssm_vla_policy.chunk_messages import chunk_message
 from ssm_vla_policy.execution.reference_motions import HORIZON, PERIOD_S, REPLAN_S, SQUARE_DURATION_S, SquareFollower
+from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
+from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 pytestmark = pytest.mark.ros
 EXECUTOR = find_executable("ssm_vla_policy", "executor")
 KIN = PiperKinematics()
-def tcp_of(state: JointState) -> np.ndarray:
+
+
+def arm_of(state: JointState) -> np.ndarray:
     index = {n: i for i, n in enumerate(state.name)}
-    return KIN.forward([state.position[index[n]] for n in DRIVER_JOINT_NAMES[:6]])[:3, 3]
+    return np.array([state.position[index[n]] for n in DRIVER_JOINT_NAMES[:6]])
+
+
+def tcp_of(state: JointState) -> np.ndarray:
+    return KIN.forward(arm_of(state))[:3, 3]
 
 
 def run_square(processes, node, bridge_parameters: dict, executor_parameters: dict) -> float:
@@ -127,6 +136,33 @@ def test_estop_latches_over_ros_until_released_and_go_home_then_works(processes,
     assert spin_until(ros_node, lambda: motion[-1].startswith("going home") or motion[-1].startswith("idle"), 20)
 
 
+def test_go_home_from_the_power_on_rest_pose_reaches_home(processes, ros_node):
+    # A real Piper powers on with joint2 and joint3 on their limits; nothing may strand it there.
+    start_bridge(processes, "rest_pose_bridge", timing_mode="realtime", start_pose="rest")
+    processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"])
+    states: list[JointState] = []
+    ros_node.create_subscription(JointState, "joint_states_single", states.append, 50)
+    assert spin_until(ros_node, lambda: len(states) > 20, 60)
+    assert np.allclose(arm_of(states[-1]), 0.0, atol=0.01)  # it starts at rest
+    client = ros_node.create_client(Trigger, "go_home")
+    assert spin_until(ros_node, client.service_is_ready, 30)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(ros_node, future.done, 10) and future.result().success
+    assert spin_until(ros_node, lambda: np.allclose(arm_of(states[-1]), HOME_ARM_POSITIONS, atol=0.02), 30), \
+        f"the arm stayed at {np.round(arm_of(states[-1]), 3).tolist()}"
+
+
+def test_auto_enable_enables_the_driver_once_and_never_again_on_its_own(processes, ros_node):
+    # Against AgileX's driver every enable is an EnableArm and a gripper close: the gripper dips each time.
+    enables = []
+    ros_node.create_subscription(Bool, "enable_flag", enables.append, 10)
+    start_bridge(processes, "enable_once_bridge", timing_mode="realtime")
+    processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"])
+    assert spin_until(ros_node, lambda: bool(enables), 60), "the executor never enabled the driver"
+    spin_until(ros_node, lambda: len(enables) > 1, 3.0)
+    assert [m.data for m in enables] == [True]
+
+
 def test_when_joint_states_stop_the_executor_stops_commanding(processes, ros_node):
     bridge = start_bridge(processes, "vanishing_bridge", timing_mode="realtime")
     processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true"])  # wall time: the clock dies with the bridge
@@ -206,10 +242,11 @@ def test_when_the_policy_dies_mid_motion_the_arm_decelerates_within_its_limits_a
     assert spin_until(ros_node, lambda: stamp_of(commands[-1]) - killed_stamp >= 2.5, 20), \
         f"commands stopped {stamp_of(commands[-1]) - killed_stamp:.2f} s after the policy died"
     after = commands[killed_at - 5:]
-    t = np.array([stamp_of(c) for c in after])
+    # One command per 5 ms control cycle is what the driver executes; their sim-time stamps bunch and stretch on
+    # a loaded machine (the clock arrives in bursts), which would turn smooth motion into spikes of "acceleration".
     q = np.array([c.position[0] for c in after])
-    v = np.gradient(q, t)
-    a = np.gradient(v, t)
+    v = np.gradient(q, CONTROL_PERIOD_S)
+    a = np.gradient(v, CONTROL_PERIOD_S)
     assert abs(v[-40:]).max() < 1e-3, "still moving 2.5 s after the policy died"
     assert abs(np.diff(q)).max() < 3.0 * 0.006  # no jump: at most one command's travel at the speed cap
     assert abs(a).max() < 5.0 * 1.1  # decelerates within the firmware's 5 rad/s^2 (plus numeric slack)

@@ -55,15 +55,28 @@ def test_without_a_chunk_the_arm_holds_where_it_is():
     assert np.allclose(loop.commands[-1], HOME) and loop.results[-1].state == State.IDLE
 
 
-def test_an_arm_pushed_past_a_joint_limit_is_held_just_inside_it():
+def test_an_arm_pushed_past_a_joint_limit_is_held_at_the_limit():
     # Contact can push a joint past its limit (it happened in the sim): holding "where it is" would be a
     # command the driver refuses on every cycle, and the arm would never move again.
     loop = Loop()
     loop.arm[4] = 1.25  # joint5's limit is 1.22
     loop.run(0.1)
-    upper = loop.core.description.arm[4].upper - loop.core.config.safety.joint_margin_rad
+    upper = loop.core.description.arm[4].upper
     assert all(c[4] <= upper + 1e-12 for c in loop.commands)
     assert loop.commands[-1][4] == pytest.approx(upper) and loop.results[-1].state in (State.IDLE, State.HOLDING)
+
+
+def test_the_arm_goes_home_from_the_power_on_rest_pose():
+    # A Piper parks with every joint near 0 rad: ON joint2's (0..3.14) and joint3's (-2.967..0) limits, and
+    # the encoders may read a hair past them.
+    loop = Loop()
+    loop.arm[:6] = [0.0, -0.0004, 0.0003, 0.0, 0.0, 0.0]
+    loop.run(0.1)
+    assert np.allclose(loop.commands[-1][:6], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # held where it rests, at the limits
+    loop.core.go_home(loop.now)
+    loop.run(5.0)
+    assert np.allclose(loop.commands[-1][:6], HOME[:6], atol=1e-6)
+    assert all(not r.violations for r in loop.results)
 
 
 def test_a_chunk_is_tracked_within_the_limits():

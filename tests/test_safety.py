@@ -88,6 +88,34 @@ def test_a_nan_joint_never_passes_the_joint_limits():
     assert check_joint_limits(home_with(joint2=math.nan), DESCRIPTION, 0.0).rule == "joint_limits"
 
 
+REST = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # the power-on rest pose: on joint2's and joint3's limits
+
+
+def test_a_joint_outside_the_margin_may_move_back_towards_the_inside():
+    step_in = home_with(joint1=0.0, joint2=0.001, joint3=-0.001, joint4=0.0, joint5=0.0, joint6=0.0)
+    assert check_joint_limits(step_in, DESCRIPTION, 0.02, previous_q=REST, tolerance_rad=0.01) is None
+
+
+def test_a_joint_outside_the_margin_may_hold_still_there():
+    assert check_joint_limits(REST, DESCRIPTION, 0.02, previous_q=REST, tolerance_rad=0.01) is None
+
+
+def test_a_joint_outside_the_margin_may_not_move_further_out():
+    outwards = [0.0, -0.001, 0.0, 0.0, 0.0, 0.0]
+    violation = check_joint_limits(outwards, DESCRIPTION, 0.02, previous_q=REST, tolerance_rad=0.01)
+    assert violation is not None and violation.detail.startswith("joint2 -0.0010 rad outside")
+
+
+def test_returning_is_allowed_only_within_the_tolerance_past_the_hard_limit():
+    far, nearer = [0.0, -0.03, 0.0, 0.0, 0.0, 0.0], [0.0, -0.02, 0.0, 0.0, 0.0, 0.0]
+    assert check_joint_limits(nearer, DESCRIPTION, 0.02, previous_q=far, tolerance_rad=0.01).rule == "joint_limits"
+    assert check_joint_limits(nearer, DESCRIPTION, 0.02, previous_q=far, tolerance_rad=0.025) is None
+
+
+def test_without_a_previous_command_the_margin_is_the_rule():
+    assert check_joint_limits(REST, DESCRIPTION, 0.02).rule == "joint_limits"
+
+
 def test_the_gripper_may_open_fully_but_no_further():
     assert DESCRIPTION.gripper_max_opening == pytest.approx(0.07)
     assert check_gripper(DESCRIPTION.gripper_max_opening, DESCRIPTION) is None

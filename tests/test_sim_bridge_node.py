@@ -27,7 +27,7 @@ def realtime(module_processes, module_ros_node):
 def test_joint_states_are_the_drivers_seven_entries_with_the_gripper_in_metres(realtime):
     state = realtime.states[-1]
     assert list(state.name) == list(DRIVER_JOINT_NAMES)
-    assert len(state.position) == 7 and len(state.velocity) == 6 and len(state.effort) == 6
+    assert len(state.position) == 7 and len(state.velocity) == 6 and len(state.effort) == 7  # the 7th: gripper
     assert 0.0 <= state.position[6] <= 0.07
 
 
@@ -73,7 +73,7 @@ def test_commands_are_ignored_until_the_arm_is_enabled(realtime):
 
 
 def test_an_enabled_arm_follows_a_command_and_holds_when_commands_stop(realtime):
-    realtime.enable()
+    realtime.enable_at_home()
     target = list(realtime.position())
     target[0] = 0.25
     target[6] = 0.03
@@ -86,6 +86,24 @@ def test_an_enabled_arm_follows_a_command_and_holds_when_commands_stop(realtime)
     assert np.allclose(realtime.position(), held, atol=2e-3)
 
 
+def test_enabling_closes_the_gripper_as_the_driver_does(realtime):
+    realtime.reset(["put_ball_in_box"], 0, "A")  # episodes start with the gripper open
+    realtime.spin(0.3)
+    assert realtime.position()[6] > 0.04
+    realtime.enable()
+    realtime.spin(1.0)
+    assert realtime.position()[6] < 0.005
+
+
+def test_a_disabled_arm_is_limp_as_the_real_one_is(realtime):
+    realtime.enable_at_home()
+    held = realtime.position()
+    realtime.enable(False)
+    realtime.spin(1.0)
+    sag = np.abs(np.array(realtime.position()[:6]) - np.array(held[:6])).max()
+    assert sag > 0.05, f"the arm held within {sag:.3f} rad with its motors off"
+
+
 @pytest.mark.parametrize("names, change", [
     (DRIVER_JOINT_NAMES[1:], None),  # joint1 missing: the real driver would drive it to 0 rad
     (("joint9",) + DRIVER_JOINT_NAMES[1:], None),
@@ -94,7 +112,7 @@ def test_an_enabled_arm_follows_a_command_and_holds_when_commands_stop(realtime)
     (DRIVER_JOINT_NAMES, (6, 0.2)),  # gripper beyond 0.07 m
 ])
 def test_a_bad_command_is_not_applied_and_the_arm_holds(realtime, names, change):
-    realtime.enable()
+    realtime.enable_at_home()
     held = realtime.position()
     positions = [held[DRIVER_JOINT_NAMES.index(n)] if n in DRIVER_JOINT_NAMES else 0.0 for n in names]
     positions = [p - 0.2 if i == 1 else p for i, p in enumerate(positions)]  # would visibly move joint2
@@ -121,8 +139,16 @@ def test_the_same_reset_gives_the_same_start_bit_for_bit(realtime):
         """The states of the first 0.1 s after the reset, keyed by tick since its start. A busy test
         process may miss a few of them (200 Hz into a depth-50 queue); the ticks both runs saw compare."""
         start = response.status.header.stamp.sec + response.status.header.stamp.nanosec * 1e-9
-        assert spin_until(realtime.node, lambda: any(stamp_of(s) >= start + 0.1 for s in realtime.states), 10)
-        return {round((stamp_of(s) - start) / 0.005): s for s in realtime.states if start <= stamp_of(s) <= start + 0.1}
+        # only the newest states are looked at: scanning the module's whole history on every spin slows the
+        # test process until it drops states
+        assert spin_until(realtime.node, lambda: bool(realtime.states) and stamp_of(realtime.states[-1]) >= start + 0.1,
+                          10)
+        recent = []
+        for state in reversed(realtime.states):
+            if stamp_of(state) < start:
+                break
+            recent.append(state)
+        return {round((stamp_of(s) - start) / 0.005): s for s in recent if stamp_of(s) <= start + 0.1}
 
     runs = []
     for _ in range(2):
@@ -132,7 +158,7 @@ def test_the_same_reset_gives_the_same_start_bit_for_bit(realtime):
     first, second = runs
     assert min(stamp_of(s) for s in second.values()) > max(stamp_of(s) for s in first.values())  # time goes on
     common = sorted(set(first) & set(second))
-    assert len(common) >= 10, f"only ticks {common} arrived in both runs"
+    assert len(common) >= 10, f"only ticks {common} arrived in both runs ({sorted(first)}, {sorted(second)})"
     for tick in common:
         a, b = first[tick], second[tick]
         assert list(a.position) == list(b.position) and list(a.velocity) == list(b.velocity), f"tick {tick}"
@@ -146,7 +172,7 @@ def test_a_reset_that_cannot_be_done_is_refused_with_the_reason(realtime):
 
 
 def test_a_reset_during_motion_is_clean(realtime):
-    realtime.enable()
+    realtime.enable_at_home()
     target = list(realtime.position())
     target[0] = -0.4
     realtime.command(target)

@@ -105,3 +105,6 @@ def opening_from_fingers(joint7: float, joint8: float) -> float:
 
 # Rest posture: tool pointing straight down 0.25 m in front of the base, 0.12 m above the table.
 HOME_ARM_POSITIONS = (0.0, 1.5, -1.035, 0.0, 1.106, 0.0)
+# The pose a Piper powers on in, parked: every joint near 0 rad, which is ON joint2's (0..3.14) and
+# joint3's (-2.967..0) limits (measured against AgileX's driver).
+POWER_ON_REST_ARM_POSITIONS = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)

@@ -1,8 +1,9 @@
 """The Piper driver's command and state conventions, as plain functions the bridge node wraps.
 
-`joint_ctrl_single` (sensor_msgs/JointState) is matched by joint name. Arm positions are in rad, the
-"gripper" entry's position is the opening in metres, its velocity entry is the arm speed percent
-(1-100) and its effort entry the gripper force (clipped to 0.5-3, as the real driver does).
+`joint_ctrl_single` (sensor_msgs/JointState): the arm joints are matched by name (rad); the gripper
+opening (m), the arm speed percent (1-100) and the gripper force (clipped to 0.5-3) are read from
+index 6 of position, velocity and effort whatever the name there, as the real driver does. Fewer
+than 7 positions close the gripper; no velocity at index 6 means 100 %.
 
 The real driver reads a missing joint as 0 rad; a command that moves a joint nobody asked to move is
 the most dangerous thing a driver can do, so this one refuses any command that does not name all
@@ -65,27 +66,44 @@ def parse_joint_command(
         if not limits.contains(value):
             raise CommandRejected(f"{name} target {value:.4f} rad outside [{limits.lower}, {limits.upper}]")
 
-    gripper, speed, force = previous.gripper, previous.speed_fraction, previous.gripper_force
-    if GRIPPER_JOINT_NAME in index:
-        g = index[GRIPPER_JOINT_NAME]
-        gripper = float(positions[g])
-        if not 0.0 <= gripper <= description.gripper_max_opening:
-            raise CommandRejected(f"gripper opening {gripper:.4f} m outside [0, {description.gripper_max_opening}]")
-        if velocities:
-            percent = float(velocities[g])
-            if not 1.0 <= percent <= 100.0:
-                raise CommandRejected(f"speed percent {percent} outside [1, 100]")
-            speed = percent / 100.0
-        if efforts:
-            force = float(np.clip(efforts[g], *GRIPPER_EFFORT_RANGE)) * NEWTONS_PER_EFFORT_UNIT
+    # As the driver does: the gripper, the speed and the gripper force come from index 6 whatever name stands
+    # there; fewer than 7 positions send the gripper to 0 (closed), no velocity entry there means 100 %.
+    # The force has no documented default: the last one stays.
+    gripper = float(positions[6]) if len(positions) > 6 else 0.0
+    if not 0.0 <= gripper <= description.gripper_max_opening:
+        raise CommandRejected(f"gripper opening {gripper:.4f} m (position[6]) outside "
+                              f"[0, {description.gripper_max_opening}]")
+    speed = 1.0
+    if len(velocities) > 6:
+        percent = float(velocities[6])
+        if not 1.0 <= percent <= 100.0:  # the driver passes 0 on to the firmware: refused here, the safe side
+            raise CommandRejected(f"speed percent {percent} (velocity[6]) outside [1, 100]")
+        speed = percent / 100.0
+    force = previous.gripper_force
+    if len(efforts) > 6:
+        force = float(np.clip(efforts[6], *GRIPPER_EFFORT_RANGE)) * NEWTONS_PER_EFFORT_UNIT
     return JointTarget(arm, gripper, speed, force)
 
 
+def command_layout_problem(names: Sequence[str]) -> str | None:
+    """Why a command's layout is not the canonical joint1..joint6, gripper one (None when it is).
+
+    The driver still takes such a command, reading the gripper from index 6; a stack that sends it has its
+    names and its indices out of step, which deserves a warning even when the arm moves as meant."""
+    names = list(names)
+    if names[:len(DRIVER_JOINT_NAMES)] == list(DRIVER_JOINT_NAMES):
+        return None
+    at_six = repr(names[6]) if len(names) > 6 else "nothing (gripper closes)"
+    return (f"names {names} are not {list(DRIVER_JOINT_NAMES)}: the gripper, speed and force are read from "
+            f"index 6, which holds {at_six}")
+
+
 def joint_state_fields(state: RobotState) -> tuple[list[str], list[float], list[float], list[float]]:
-    """names, position, velocity, effort as joint_states_single carries them (7, 6, 6 entries)."""
+    """names, position, velocity, effort as the driver's joint_states_single carries them (7, 6, 7 entries:
+    the 7th effort is the gripper's)."""
     return (
         list(DRIVER_JOINT_NAMES),
         [*map(float, state.arm_positions), float(state.gripper_opening)],
         [float(v) for v in state.arm_velocities],
-        [float(e) for e in state.arm_efforts],
+        [*map(float, state.arm_efforts), float(state.gripper_effort)],
     )

@@ -15,10 +15,13 @@ import numpy as np
 from piper_sim_bridge.scene import Scene, build_scene
 from piper_sim_bridge.task_suite import TaskSuite
 from piper_sim_bridge.world import PiperWorld, p
-from ssm_vla.robot.description import HOME_ARM_POSITIONS
+from ssm_vla.robot.description import HOME_ARM_POSITIONS, POWER_ON_REST_ARM_POSITIONS
 
 SETTLE_S = 0.25  # objects drop a fraction of a millimetre onto the table, then rest
 START_GRIPPER_OPENING = 0.05
+# Where an episode puts the arm and gripper (opening, m): the home posture the demonstrations start from,
+# or the power-on rest pose a real Piper starts in (gripper closed, as the driver leaves it on enable).
+START_POSES = {"home": (HOME_ARM_POSITIONS, START_GRIPPER_OPENING), "rest": (POWER_ON_REST_ARM_POSITIONS, 0.0)}
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,7 @@ class EpisodeRun:
     done: list[bool] = field(default_factory=list)
     current: int = 0
     start_tick: int = 0
+    start_pose: str = "home"  # a key of START_POSES
     _reference: dict[str, np.ndarray] = field(default_factory=dict)
 
     def start(self) -> None:
@@ -118,7 +122,7 @@ class EpisodeRun:
         travel = self.suite.furniture["drawer"].travel
         p.resetJointState(self.scene.drawer, self.scene.drawer_joint, -0.95 * travel if self.spec.drawer_open else 0.0,
                           0.0, physicsClientId=c)
-        self.world.reset_robot(HOME_ARM_POSITIONS, START_GRIPPER_OPENING)
+        self.world.reset_robot(*START_POSES[self.start_pose])
         self.world.step(round(SETTLE_S * self.world.physics.control_hz))
         self.start_tick = self.world.tick
         self.done = [False] * len(self.spec.tasks)

@@ -30,8 +30,13 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool
 
-from piper_sim_bridge.driver_interface import CommandRejected, joint_state_fields, parse_joint_command
-from piper_sim_bridge.episodes import SETTLE_S, EpisodeRun, plan_episode
+from piper_sim_bridge.driver_interface import (
+    CommandRejected,
+    command_layout_problem,
+    joint_state_fields,
+    parse_joint_command,
+)
+from piper_sim_bridge.episodes import SETTLE_S, START_POSES, EpisodeRun, plan_episode
 from piper_sim_bridge.expert_responder import ExpertResponder
 from piper_sim_bridge.lockstep import STREAMS, StampBarrier
 from piper_sim_bridge.ros_conversions import episode_status, image_messages, pose_message
@@ -95,6 +100,11 @@ class SimBridgeNode(Node):
                              "Comma-separated task chain of the first episode (empty: a random 5-task chain)."))
         seed = declare(self, "episode_seed", 0, "Seed of the first episode.")
         self._enabled = declare(self, "start_enabled", False, "Start with the arm enabled (the real one starts disabled).")
+        self._start_pose = declare(self, "start_pose", "home",
+                                   "Arm pose every episode starts in: 'home' (as the demonstrations) or 'rest' (the "
+                                   "power-on rest pose, all joints at 0 rad, on joint2's and joint3's limits).")
+        if self._start_pose not in START_POSES:
+            raise NodeConfigError(f"start_pose must be one of {', '.join(START_POSES)}, got {self._start_pose!r}")
         expert = declare(self, "expert_policy", False,
                          "Answer every Observation with the scripted expert's ActionChunk (for demonstrations).")
         if self._mode not in ("realtime", "lockstep"):
@@ -118,6 +128,8 @@ class SimBridgeNode(Node):
         cameras = [CameraConfig(n, width, height, defaults[n].vertical_fov_deg, defaults[n].near, defaults[n].far)
                    for n in camera_names]
         self._suite = load_suite()
+        # Before any enable_flag message the sim holds its start pose: the real arm rests in its rest pose then
+        # (start_pose:=rest), and a home pose with the motors off is no state a real arm is found in.
         self._world = PiperWorld(cameras=cameras)
         self._lock = threading.RLock()
         self._barrier = StampBarrier()
@@ -125,6 +137,7 @@ class SimBridgeNode(Node):
         self._run: EpisodeRun | None = None
         self._accepted = self._rejected = self._ignored = 0
         self._last_rejection = ""
+        self._odd_layouts, self._last_odd_layout = 0, ""  # accepted commands not laid out joint1..joint6, gripper
         self._render_error = ""
         self._waiting_since: float | None = None
         self._rtf = 0.0
@@ -175,12 +188,17 @@ class SimBridgeNode(Node):
     def _on_enable(self, msg: Bool) -> None:
         with self._lock:
             changed = bool(msg.data) != self._enabled
-            if msg.data and not self._enabled:
-                state = self._world.robot_state()  # hold where the arm is, as the real arm does
-                self._world.command(JointTarget(state.arm_positions, self._world.target.gripper))
+            if msg.data:
+                # As the driver: EnableArm holds the arm where it is, then the gripper is cleared and sent to
+                # 0 mm (closed) on every enable, even of an enabled arm.
+                state = self._world.robot_state()
+                arm = state.arm_positions if not self._enabled else self._world.target.arm
+                self._world.command(JointTarget(arm, 0.0, self._world.target.speed_fraction,
+                                                self._world.target.gripper_force))
             self._enabled = bool(msg.data)
-        if changed:  # the executor repeats its enable request; say it once
-            self.get_logger().info(f"arm {'enabled' if msg.data else 'disabled (holding position)'}")
+            self._world.limp = not self._enabled  # DisableArm turns the motor drivers off: the arm is limp
+        if changed:
+            self.get_logger().info(f"arm {'enabled' if msg.data else 'disabled (motors off: limp)'}")
 
     def _on_command(self, msg: JointState) -> None:
         try:
@@ -194,6 +212,10 @@ class SimBridgeNode(Node):
                                              self._world.description, self._world.target)
                 self._world.command(target)
                 self._accepted += 1
+                layout = command_layout_problem(msg.name)
+                if layout is not None:
+                    self._odd_layouts += 1
+                    self._last_odd_layout = layout
         except CommandRejected as exc:
             self._rejected += 1
             self._last_rejection = str(exc)
@@ -239,7 +261,7 @@ class SimBridgeNode(Node):
             # so rate caps downstream treat every run of an episode alike.
             settle = round(SETTLE_S * self._world.physics.control_hz)
             self._world.skip_ticks((-(self._world.tick + settle)) % self._camera_every)
-            self._run = EpisodeRun(self._world, self._suite, spec)
+            self._run = EpisodeRun(self._world, self._suite, spec, start_pose=self._start_pose)
             self._run.start()
             self._unanswered.clear()  # frames of the last episode: the policy drops them
             self._episode_id += 1
@@ -364,10 +386,14 @@ class SimBridgeNode(Node):
             commands = diagnostic_status(
                 WARN if self._rejected else OK, "sim_bridge: commands",
                 self._last_rejection or ("enabled" if self._enabled else "disabled: commands ignored"),
-                {"accepted": self._accepted, "rejected": self._rejected, "ignored_while_disabled": self._ignored})
+                {"enabled": str(self._enabled).lower(), "accepted": self._accepted, "rejected": self._rejected,
+                 "ignored_while_disabled": self._ignored})
         cameras = diagnostic_status(ERROR if self._render_error else OK, "sim_bridge: cameras",
                                     self._render_error or "rendering", {"every_ticks": self._camera_every})
-        statuses = [sim, commands, cameras]
+        layout = diagnostic_status(WARN if self._odd_layouts else OK, "sim_bridge: command layout",
+                                   self._last_odd_layout or "joint1..joint6, gripper",
+                                   {"non_canonical_commands": self._odd_layouts})
+        statuses = [sim, commands, layout, cameras]
         if self._expert is not None:
             statuses.append(self._expert.status())
         if self._waiting_since is not None and time.monotonic() - self._waiting_since > 1.0:

@@ -96,6 +96,7 @@ class RobotState:
     arm_efforts: np.ndarray  # N*m (6)
     gripper_opening: float  # m
     gripper_velocity: float  # m/s
+    gripper_effort: float = 0.0  # N, what the finger motors push with (the driver's 7th effort)
 
 
 @dataclass
@@ -104,6 +105,10 @@ class PhysicsConfig:
     substeps: int = 1  # physics runs at control_hz * substeps (200 Hz solves every task: check-tasks)
     arm_force: float = 60.0  # N*m position-control torque limit
     finger_friction: float = 1.5  # Bullet multiplies both surfaces' coefficients
+    # Unpowered joints still drag through their gearboxes: enough that a limp arm sags under gravity
+    # (joint2 carries ~2 N*m at home) without spinning about joint1, which gravity does not load.
+    limp_joint_friction: float = 0.5  # N*m
+    limp_finger_friction: float = 0.5  # N
     gravity: float = -9.81
 
 
@@ -118,6 +123,7 @@ class PiperWorld:
         self.lighting = Lighting()
         self.camera_offsets: dict[str, np.ndarray] = {}
         self.tick = 0  # never reset: sim time stays monotonic across scene rebuilds
+        self.limp = False  # motors off (a disabled arm); kept across resets, as the real arm's power is
         self._build_empty()
 
     # -- construction --------------------------------------------------------------------------
@@ -167,6 +173,13 @@ class PiperWorld:
 
     def _apply_target(self) -> None:
         c, t = self.client, self.target
+        if self.limp:  # motors off (the real arm after DisableArm): every joint free, gravity wins
+            for indices, friction in ((self._arm, self.physics.limp_joint_friction),
+                                      (self._fingers, self.physics.limp_finger_friction)):
+                for index in indices:
+                    p.setJointMotorControl2(self.robot, index, p.VELOCITY_CONTROL, targetVelocity=0.0,
+                                            force=friction, physicsClientId=c)
+            return
         for name, index, value in zip(ARM_JOINT_NAMES, self._arm, t.arm, strict=True):
             p.setJointMotorControl2(
                 self.robot, index, p.POSITION_CONTROL, targetPosition=float(value),
@@ -205,6 +218,7 @@ class PiperWorld:
             arm_efforts=np.array([s[3] for s in arm]),
             gripper_opening=opening_from_fingers(fingers[0][0], fingers[1][0]),
             gripper_velocity=opening_from_fingers(fingers[0][1], fingers[1][1]),
+            gripper_effort=float(abs(fingers[0][3]) + abs(fingers[1][3])) / 2.0,
         )
 
     def link_pose(self, link: str) -> np.ndarray:

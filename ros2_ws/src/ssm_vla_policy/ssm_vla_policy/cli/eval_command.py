@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
@@ -47,7 +48,21 @@ def _instructions(path: str | None) -> dict[str, list[str]] | None:
 
 
 CHAINS_FILE = "chains.jsonl"  # one finished chain per line, appended as they finish: a rerun goes on from there
+FIGURES_FILE = "figures.jsonl"  # the latency and holds of each run that added chains (one line per run)
+ROLLOUTS_FILE = "rollouts.jsonl"  # in the report directory: the GIFs written so far, one line each
 RUN_FILE = "eval_run.json"  # what the chains in CHAINS_FILE were run with
+
+
+def _read_jsonl(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+
+
+def _append_jsonl(path: Path, record: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a", encoding="utf-8") as f:
+        f.write(json.dumps(record) + "\n")
 
 
 def _run_identity(args: argparse.Namespace) -> dict:
@@ -127,13 +142,16 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     from tqdm import tqdm
 
     from ssm_vla_policy.eval_results import summary
-    from ssm_vla_policy.evaluation import merge_figures, run_chains_in_parallel
+    from ssm_vla_policy.evaluation import RunFigures, merge_figures, run_chains_in_parallel
 
     run_dir = Path(tempfile.mkdtemp(prefix="ssm-vla-eval-")) if out is None else out / "run"
     started = time.monotonic()
     report_dir = Path(args.report) if args.report else None
-    rollouts: list[dict] = []
+    # A resumed run reports the GIFs and the latency of every run that added chains to `out`, not just its own.
+    rollouts: list[dict] = _read_jsonl(report_dir / ROLLOUTS_FILE) if report_dir is not None and previous else []
     kept: dict[tuple[str, bool], int] = {}
+    for r in rollouts:
+        kept[(r["task"], r["success"])] = kept.get((r["task"], r["success"]), 0) + 1
 
     def keep_rollout(chain, sub, frames) -> None:
         """Every failure up to --report-failures per task, and the first success of each task, as a GIF."""
@@ -147,6 +165,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         write_rollout_gif(frames, sub.instruction, sub.success, report_dir / name)
         rollouts.append({"gif": name, "task": sub.task, "seed": chain.seed, "success": sub.success,
                          "sim_s": sub.sim_s, "instruction": sub.instruction})
+        _append_jsonl(report_dir / ROLLOUTS_FILE, rollouts[-1])
 
     done = [previous[(c.seed, c.tasks)] for c in chains if (c.seed, c.tasks) in previous]
     bar = tqdm(total=len(chains), initial=len(done), unit="chain", desc="eval", file=sys.stderr, disable=args.json)
@@ -154,8 +173,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     def finished(result) -> None:
         done.append(result)
         if out is not None:
-            with (out / CHAINS_FILE).open("a", encoding="utf-8") as f:
-                f.write(json.dumps(_chain_record(result)) + "\n")
+            _append_jsonl(out / CHAINS_FILE, _chain_record(result))
         bar.update(1)
         bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
 
@@ -173,6 +191,10 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     errors = [r.error for r in runs if r.error]
     state = {"error": errors[0]} if errors else {}
     figures = merge_figures([r.figures for r in runs])
+    if out is not None:
+        if todo:
+            _append_jsonl(out / FIGURES_FILE, dataclasses.asdict(figures))
+        figures = merge_figures([RunFigures(**f) for f in _read_jsonl(out / FIGURES_FILE)])
     run = runs[0]
     report = {
         "ok": "error" not in state and len(done) == len(chains),

@@ -226,11 +226,15 @@ class ExecutorCore:
 
     # -- helpers ------------------------------------------------------------------------------
     def _within_limits(self, target: np.ndarray) -> np.ndarray:
-        """`target` with each arm joint moved inside [lower + margin, upper - margin], the gripper into its range."""
+        """`target` with each arm joint moved inside its hard limits, the gripper into its range.
+
+        A hold is where the arm is: a joint between the margin and the limit (the power-on rest pose)
+        stays there, and motion may bring it back in; one that contact pushed past the limit is held at
+        the limit, since the driver refuses a target beyond it on every cycle.
+        """
         out = np.array(target, dtype=float)
-        margin = self.config.safety.joint_margin_rad
         for i, limits in enumerate(self.description.arm):
-            out[i] = min(max(out[i], limits.lower + margin), limits.upper - margin)
+            out[i] = min(max(out[i], limits.lower), limits.upper)
         out[6] = min(max(out[6], 0.0), self.description.gripper_max_opening)
         return out
 

@@ -104,18 +104,39 @@ def check_finite(values, what: str) -> Violation | None:
     return Violation(FINITE, f"{what} has non-finite value(s): " + ", ".join(f"[{i}]={flat[i]}" for i in bad))
 
 
-def check_joint_limits(arm_q, description: RobotDescription, margin_rad: float) -> Violation | None:
-    """Each arm joint within [lower + margin, upper - margin] of the description's limits."""
+def check_joint_limits(arm_q, description: RobotDescription, margin_rad: float, previous_q=None,
+                       tolerance_rad: float = 0.0) -> Violation | None:
+    """Each arm joint within [lower + margin, upper - margin] of the description's limits.
+
+    A joint already outside that band (the Piper powers on resting ON joint2's and joint3's limits, and
+    its encoders may read a hair past them) may still move when it goes back towards the inside: a
+    joint outside the band passes if `previous_q` was at least as far outside and it stays within the
+    hard limits widened by `tolerance_rad`. Holding still there passes too; moving outwards does not.
+    """
     q = _arm(arm_q)
+    before = None if previous_q is None else _arm(previous_q)
     breaches = []
-    for limits, value in zip(description.arm, q, strict=True):
-        if not limits.contains(value, margin_rad):
-            breaches.append(
-                f"{limits.name} {value:.4f} rad outside"
-                f" [{limits.lower + margin_rad:.4f}, {limits.upper - margin_rad:.4f}]"
-                f" (limit {limits.lower:g}..{limits.upper:g} with {margin_rad:g} margin)"
-            )
+    for i, (limits, value) in enumerate(zip(description.arm, q, strict=True)):
+        if limits.contains(value, margin_rad):
+            continue
+        if before is not None and _returning(limits, value, before[i], margin_rad, tolerance_rad):
+            continue
+        breaches.append(
+            f"{limits.name} {value:.4f} rad outside"
+            f" [{limits.lower + margin_rad:.4f}, {limits.upper - margin_rad:.4f}]"
+            f" (limit {limits.lower:g}..{limits.upper:g} with {margin_rad:g} margin)"
+        )
     return Violation(JOINT_LIMITS, "; ".join(breaches)) if breaches else None
+
+
+def _outside(limits, value: float, margin_rad: float) -> float:
+    return max(limits.lower + margin_rad - value, value - (limits.upper - margin_rad), 0.0)
+
+
+def _returning(limits, value: float, before: float, margin_rad: float, tolerance_rad: float) -> bool:
+    """`value` is no further outside the margin band than `before`, and within the widened hard limits."""
+    within_hard = limits.lower - tolerance_rad <= value <= limits.upper + tolerance_rad
+    return within_hard and _outside(limits, value, margin_rad) <= _outside(limits, before, margin_rad)
 
 
 def check_gripper(opening: float, description: RobotDescription) -> Violation | None:
@@ -302,6 +323,9 @@ class SafetyConfig:
     """The safety layer's settings; load with `SafetyConfig.from_mapping` (unknown keys are errors)."""
 
     joint_margin_rad: float = 0.02  # kept clear of each URDF joint limit
+    # How far past a hard limit a measured joint may read and still be moved back in (the power-on rest
+    # pose sits on joint2's and joint3's limits; encoders report 0.001 degree steps, contact pushes a little).
+    limit_tolerance_rad: float = 0.01
     velocity_scale: float = 1.0  # fraction of min(URDF, firmware) speed allowed; the planner plans below it
     # At the driver's 200 Hz the firmware's 3 rad/s moves a joint 0.015 rad per command: 0.05 rad
     # leaves room for a slower command rate and still catches any IK branch flip.
@@ -314,8 +338,9 @@ class SafetyConfig:
     dry_run: bool = False  # check and publish everything except the joint command itself
 
     def __post_init__(self) -> None:
-        if not self.joint_margin_rad >= 0:
-            raise ConfigError(f"safety joint_margin_rad must be >= 0, got {self.joint_margin_rad}")
+        for name in ("joint_margin_rad", "limit_tolerance_rad"):
+            if not getattr(self, name) >= 0:
+                raise ConfigError(f"safety {name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.velocity_scale <= 1:
             raise ConfigError(f"safety velocity_scale must be in (0, 1], got {self.velocity_scale}")
         for name in ("max_step_rad", "max_tracking_error_rad", "chunk_timeout_s", "state_timeout_s"):
@@ -362,7 +387,7 @@ class SafetyLayer:
             return not_finite
         config, description = self.config, self.description
         results = [
-            check_joint_limits(q, description, config.joint_margin_rad),
+            check_joint_limits(q, description, config.joint_margin_rad, previous_q, config.limit_tolerance_rad),
             check_gripper(float(gripper), description),
             check_velocity(previous_q, q, dt, description, config.velocity_scale),
             None if previous_q2 is None else check_acceleration(previous_q2, previous_q, q, dt),

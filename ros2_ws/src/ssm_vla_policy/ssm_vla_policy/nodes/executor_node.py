@@ -52,6 +52,10 @@ class ExecutorNode(Node):
             safety = from_mapping(SafetyConfig, {
                 "joint_margin_rad": declare(self, "joint_margin_rad", safety_defaults.joint_margin_rad,
                                             "Commands stay this far (rad) inside the joint limits."),
+                "limit_tolerance_rad": declare(
+                    self, "limit_tolerance_rad", safety_defaults.limit_tolerance_rad,
+                    "A joint measured within the margin, or up to this far (rad) past a limit (the power-on rest "
+                    "pose), may move back inside; never further out."),
                 "velocity_scale": declare(self, "velocity_scale", safety_defaults.velocity_scale,
                                           "Fraction (0..1] of the firmware/URDF joint speed limits."),
                 "max_step_rad": declare(self, "max_step_rad", safety_defaults.max_step_rad,
@@ -100,8 +104,8 @@ class ExecutorNode(Node):
             raise NodeConfigError("lockstep_chunk_delay_s needs cycle_trigger joint_state (cycles on sim ticks)")
         self._pending_chunks: list[tuple[ActionChunk, Chunk]] = []
         self._auto_enable = declare(self, "auto_enable", False,
-                                    "Enable the driver when the first joint state arrives (sim; on a real arm, "
-                                    "enable it by hand).")
+                                    "Enable the driver once, when its joint states arrive and it listens on "
+                                    f"{DRIVER.enable} (sim; on a real arm, enable it by hand).")
         self._command_pub = self.create_publisher(JointState, DRIVER.joint_command, 10)
         self._enable_pub = self.create_publisher(Bool, DRIVER.enable, 10)
         self._plan_pub = self.create_publisher(JointTrajectory, "planned_trajectory", 10)
@@ -121,10 +125,8 @@ class ExecutorNode(Node):
         else:  # no state, no cycle: nothing is computed from a stale state; the watchdog still reports
             self.create_timer(0.05, self._check_state_age)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
-        if self._auto_enable:
-            # Repeated, not once: a message sent before the driver's subscription matched is lost, and
-            # enabling an enabled arm changes nothing.
-            self.create_timer(0.5, lambda: self._enable_pub.publish(Bool(data=True)))
+        # Not at once: the driver's side of the match may lag ours, and a message it sees before then is lost.
+        self._enable_timer = self.create_timer(0.5, self._maybe_enable) if self._auto_enable else None
         self._last = None
         self._logged_state = None
         if self._loop is not None:
@@ -137,6 +139,17 @@ class ExecutorNode(Node):
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
+
+    def _maybe_enable(self) -> None:
+        """Send one enable once the driver is heard and listening, and never again on its own: the real driver
+        answers every enable with EnableArm and a gripper close (the gripper would dip each time). The timer runs
+        on the node's clock, so in a lock-step sim the enable lands on the same tick in every run."""
+        with self._core_lock:
+            heard = self._core.measured() is not None
+        if heard and self._enable_pub.get_subscription_count() > 0:
+            self._enable_pub.publish(Bool(data=True))
+            self.get_logger().info(f"auto_enable: enabling the arm on {DRIVER.enable} (once)")
+            self._enable_timer.cancel()
 
     def _on_state(self, msg: JointState) -> None:
         try:
