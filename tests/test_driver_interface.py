@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 
 from piper_sim_bridge.driver_interface import (
+    FirmwareFault,
+    arm_status_fields,
     CommandRejected,
     command_layout_problem,
     joint_state_fields,
     parse_joint_command,
 )
+from piper_sim_bridge.sim_bridge_node import fault_from_parameters
 from piper_sim_bridge.world import JointTarget, RobotState
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, load_description
@@ -87,3 +90,57 @@ def test_joint_states_carry_seven_positions_six_velocities_and_seven_efforts_as_
     names, position, velocity, effort = joint_state_fields(state)
     assert names == NAMES and position == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 0.04]
     assert len(velocity) == 6 and effort == [2.0] * 6 + [1.5]
+
+
+
+def _resting(arm) -> RobotState:
+    return RobotState(np.array(arm, dtype=float), np.zeros(6), np.zeros(6), 0.02, 0.0, 0.0)
+
+
+def test_arm_status_is_standby_until_an_enabled_arm_takes_a_command_then_can_command_mode():
+    state, target = _resting(HOME_ARM_POSITIONS), JointTarget(np.array(HOME_ARM_POSITIONS), 0.02)
+    before = arm_status_fields(state, target, DESCRIPTION, True, False, FirmwareFault())
+    after = arm_status_fields(state, target, DESCRIPTION, True, True, FirmwareFault())
+    assert (before["ctrl_mode"], after["ctrl_mode"]) == (0x00, 0x01)
+    assert after["arm_status"] == 0 and after["err_code"] == 0 and after["motion_status"] == 0  # reached
+    assert not any(after[f"joint_{i}_angle_limit"] or after[f"communication_status_joint_{i}"] for i in range(1, 7))
+
+
+def test_arm_status_says_not_reached_while_the_arm_is_on_its_way():
+    target = JointTarget(np.array(HOME_ARM_POSITIONS) + [0.3, 0, 0, 0, 0, 0], 0.02)
+    fields = arm_status_fields(_resting(HOME_ARM_POSITIONS), target, DESCRIPTION, True, True, FirmwareFault())
+    assert fields["motion_status"] == 1
+
+
+def test_the_power_on_rest_pose_is_not_flagged_but_a_joint_pushed_past_its_limit_is():
+    rest = np.zeros(6)
+    target = JointTarget(rest, 0.0)
+    assert not arm_status_fields(_resting(rest), target, DESCRIPTION, False, False, FirmwareFault())["joint_2_angle_limit"]
+    pushed = rest.copy()
+    pushed[1] = -0.05  # joint2's lower limit is 0
+    assert arm_status_fields(_resting(pushed), target, DESCRIPTION, False, False, FirmwareFault())["joint_2_angle_limit"]
+
+
+def test_an_injected_fault_is_reported_over_the_real_status():
+    fault = FirmwareFault(arm_status=0x07, err_code=0x0100, ctrl_mode=0x02, angle_limit_joints=(3,),
+                          communication_joints=(1, 6))
+    fields = arm_status_fields(_resting(HOME_ARM_POSITIONS), JointTarget(np.array(HOME_ARM_POSITIONS), 0.02),
+                               DESCRIPTION, True, True, fault)
+    assert (fields["arm_status"], fields["err_code"], fields["ctrl_mode"]) == (0x07, 0x0100, 0x02)
+    assert fields["joint_3_angle_limit"] and not fields["joint_2_angle_limit"]
+    assert fields["communication_status_joint_1"] and fields["communication_status_joint_6"]
+
+
+FAULT_DEFAULTS = {"fault_arm_status": 0, "fault_err_code": 0, "fault_ctrl_mode": -1, "fault_angle_limit_joints": "",
+                  "fault_communication_joints": ""}
+
+
+def test_the_fault_parameters_default_to_no_fault():
+    assert fault_from_parameters(FAULT_DEFAULTS) == FirmwareFault()
+
+
+@pytest.mark.parametrize("name, value", [("fault_arm_status", 256), ("fault_ctrl_mode", -2),
+                                         ("fault_angle_limit_joints", "2,7"), ("fault_communication_joints", "x")])
+def test_a_bad_fault_parameter_is_refused_by_name(name, value):
+    with pytest.raises(ValueError, match=name):
+        fault_from_parameters({**FAULT_DEFAULTS, name: value})

@@ -152,3 +152,25 @@ def test_the_harness_scores_the_scripted_experts_chains_resumes_and_runs_graphs_
     assert parallel.returncode == 0, parallel.stderr[-2000:]
     assert [c["subtasks"] for c in single_json_object(parallel.stdout)["chain_results"]] == [
         c["subtasks"] for c in chains]
+
+
+def test_an_episode_of_the_model_policy_repeats_exactly_on_a_busier_machine(tmp_path):
+    # Lock-step must make the outcome independent of the machine's load: the bundled policy's episode, once
+    # as it is and once beside a process that keeps a core busy, succeeds or fails at the same sim tick.
+    import subprocess
+    import sys
+
+    args = ["eval", "--variant", "A", "--tasks", "put_ball_in_box", "--chain-length", "1", "--chains", "1",
+            "--seed", "100000", "--time-limit", "12", "--json"]
+    quiet = ssm_vla(*args, "--out", str(tmp_path / "quiet"), timeout=600)
+    assert quiet.returncode == 0, quiet.stderr[-2000:]
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        busy = ssm_vla(*args, "--out", str(tmp_path / "busy"), timeout=600)
+    finally:
+        hog.kill()
+        hog.wait()
+    assert busy.returncode == 0, busy.stderr[-2000:]
+    subtasks = [single_json_object(r.stdout)["chain_results"][0]["subtasks"] for r in (quiet, busy)]
+    print(subtasks[0])
+    assert subtasks[0] == subtasks[1]

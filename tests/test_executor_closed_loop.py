@@ -10,9 +10,12 @@ import pinocchio as pin
 import pytest
 from bridge_helpers import stamp_of, start_bridge
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from piper_sim_bridge.episodes import plan_episode
 from piper_sim_bridge.task_suite import load_suite
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from ssm_vla.interface import DRIVER_JOINT_NAMES
@@ -155,7 +158,9 @@ def test_go_home_from_the_power_on_rest_pose_reaches_home(processes, ros_node):
 def test_auto_enable_enables_the_driver_once_and_never_again_on_its_own(processes, ros_node):
     # Against AgileX's driver every enable is an EnableArm and a gripper close: the gripper dips each time.
     enables = []
-    ros_node.create_subscription(Bool, "enable_flag", enables.append, 10)
+    # Latched: the executor enables as soon as the bridge listens, which may be before this node does.
+    ros_node.create_subscription(Bool, "enable_flag", enables.append,
+                                 QoSProfile(depth=10, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     start_bridge(processes, "enable_once_bridge", timing_mode="realtime")
     processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"])
     assert spin_until(ros_node, lambda: bool(enables), 60), "the executor never enabled the driver"
@@ -250,3 +255,58 @@ def test_when_the_policy_dies_mid_motion_the_arm_decelerates_within_its_limits_a
     assert abs(v[-40:]).max() < 1e-3, "still moving 2.5 s after the policy died"
     assert abs(np.diff(q)).max() < 3.0 * 0.006  # no jump: at most one command's travel at the speed cap
     assert abs(a).max() < 5.0 * 1.1  # decelerates within the firmware's 5 rad/s^2 (plus numeric slack)
+
+
+def _set_bridge_parameters(node, bridge: str, **values) -> None:
+    client = node.create_client(SetParameters, f"/{bridge}/set_parameters")
+    assert spin_until(node, client.service_is_ready, 30)
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter(name, value=value).to_parameter_msg() for name, value in values.items()]))
+    assert spin_until(node, future.done, 10) and all(r.successful for r in future.result().results)
+
+
+def _executor_diagnostics(node) -> dict[str, list]:
+    seen: dict[str, list] = {"executor: motion": [], "executor: firmware": []}
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: [
+        seen[s.name].append(s) for s in m.status if s.name in seen], 10)
+    return seen
+
+
+def _trigger(node, name: str):
+    client = node.create_client(Trigger, name)
+    assert spin_until(node, client.service_is_ready, 30), name
+    future = client.call_async(Trigger.Request())
+    assert spin_until(node, future.done, 10), name
+    return future.result()
+
+
+def test_a_collision_the_firmware_reports_latches_the_estop_naming_it(processes, ros_node):
+    start_bridge(processes, "collision_bridge", timing_mode="realtime")
+    processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"])
+    seen = _executor_diagnostics(ros_node)
+    assert spin_until(ros_node, lambda: any(s.message == "normal" for s in seen["executor: firmware"]), 60), \
+        [s.message for s in seen["executor: firmware"][-3:]]
+    _set_bridge_parameters(ros_node, "collision_bridge", fault_arm_status=0x07)
+    assert spin_until(ros_node, lambda: seen["executor: motion"] and "collision detected" in
+                      seen["executor: motion"][-1].message and seen["executor: motion"][-1].message.startswith(
+                          "e-stop"), 20), [s.message for s in seen["executor: motion"][-3:]]
+    assert seen["executor: firmware"][-1].level == DiagnosticStatus.ERROR
+    _set_bridge_parameters(ros_node, "collision_bridge", fault_arm_status=0)
+    spin_until(ros_node, lambda: False, 1.0)
+    assert seen["executor: motion"][-1].message.startswith("e-stop")  # latched: the firmware clearing is not enough
+    assert _trigger(ros_node, "release_estop").success
+    assert _trigger(ros_node, "go_home").success
+
+
+def test_another_controller_taking_the_arm_holds_it_and_refuses_go_home_until_it_clears(processes, ros_node):
+    start_bridge(processes, "teach_bridge", timing_mode="realtime")
+    processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"])
+    seen = _executor_diagnostics(ros_node)
+    assert spin_until(ros_node, lambda: any(s.message == "normal" for s in seen["executor: firmware"]), 60)
+    _set_bridge_parameters(ros_node, "teach_bridge", fault_ctrl_mode=0x02)
+    assert spin_until(ros_node, lambda: seen["executor: firmware"][-1].level == DiagnosticStatus.WARN, 20)
+    refused = _trigger(ros_node, "go_home")
+    assert not refused.success and "another controller" in refused.message
+    _set_bridge_parameters(ros_node, "teach_bridge", fault_ctrl_mode=-1)
+    assert spin_until(ros_node, lambda: seen["executor: firmware"][-1].message == "normal", 20)
+    assert _trigger(ros_node, "go_home").success

@@ -10,6 +10,7 @@ import pytest
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla_policy.execution.chunks import Chunk
 from ssm_vla_policy.execution.executor_core import ExecutorConfig, ExecutorCore, State
+from ssm_vla_policy.execution.firmware_status import ArmStatus
 from ssm_vla_policy.execution.safety import SafetyConfig
 
 DT = 0.005
@@ -19,23 +20,28 @@ HOME = np.array([*HOME_ARM_POSITIONS, 0.03])
 class Loop:
     """An executor whose commands are followed perfectly by a pretend arm."""
 
-    def __init__(self, config: ExecutorConfig | None = None):
+    def __init__(self, config: ExecutorConfig | None = None, applies=lambda cycle: True):
         self.core = ExecutorCore(config)
+        self.dt = self.core.period_s
+        self.applies = applies  # which commands the driver passes on to the arm (all, or a slow driver's share)
+        self.cycles = 0
         self.now = 0.0
         self.arm = HOME.copy()
         self.commands: list[np.ndarray] = []
         self.results = []
 
     def run(self, seconds: float, states: bool = True) -> None:
-        for _ in range(round(seconds / DT)):
+        for _ in range(round(seconds / self.dt)):
             if states:
                 self.core.on_joint_state(self.now, self.arm)
             result = self.core.cycle(self.now)
             self.results.append(result)
             if result.command is not None:
-                self.arm = result.command.copy()
+                if self.applies(self.cycles):
+                    self.arm = result.command.copy()
                 self.commands.append(result.command.copy())
-            self.now += DT
+            self.cycles += 1
+            self.now += self.dt
 
     def joint_chunk(self, offset, horizon=10, period=0.1, stamp=None) -> Chunk:
         rows = np.tile(self.arm, (horizon, 1))
@@ -216,3 +222,107 @@ def test_ordinary_tracking_lag_is_not_a_tracking_error():
         loop.commands.append(result.command.copy())
         loop.now += DT
     assert not [r.violations for r in lagging if r.violations]
+
+
+def test_commands_at_a_slower_rate_track_the_chunk_within_the_limits():
+    loop = Loop(ExecutorConfig(command_period_s=1 / 110, safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    assert loop.core.on_chunk(loop.now, loop.joint_chunk(0.3)) is None
+    loop.run(1.5)
+    assert loop.commands[-1][0] == pytest.approx(HOME[0] + 0.3, abs=0.01)
+    velocity = np.diff(np.array(loop.commands)[:, :6], axis=0) / loop.dt
+    assert np.abs(velocity).max() <= 3.0 + 1e-6
+    assert all(not r.violations for r in loop.results)
+
+
+def test_a_command_rate_too_slow_for_the_jump_backstop_is_refused_by_name():
+    with pytest.raises(ValueError, match="max_step_rad"):
+        ExecutorCore(ExecutorConfig(command_period_s=0.02))  # 3 rad/s x 20 ms = 0.06 rad > 0.05
+
+
+def test_a_driver_that_passes_on_only_part_of_the_commands_still_tracks_safely():
+    # AgileX's driver at INFO log level applies about 55 % of a 200 Hz stream: the arm then follows the
+    # commands it got, a cycle or two late, and no rule may mistake that for a fault.
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)), applies=lambda k: (k * 11) % 20 < 11)
+    loop.run(0.05)
+    assert loop.core.on_chunk(loop.now, loop.joint_chunk(0.3)) is None
+    loop.run(1.5)
+    assert loop.arm[0] == pytest.approx(HOME[0] + 0.3, abs=0.01)
+    assert loop.core.counters.by_rule == {} and all(not r.violations for r in loop.results)
+    velocity = np.diff(np.array(loop.commands)[:, :6], axis=0) / DT  # what was sent kept every limit
+    assert np.abs(velocity).max() <= 3.0 + 1e-6
+
+
+def test_a_firmware_collision_latches_the_estop_until_released():
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(0.5))
+    loop.run(0.2)
+    loop.core.on_arm_status(ArmStatus(arm_status=0x07))
+    loop.run(1.0)
+    assert loop.results[-1].state == State.ESTOP and "collision detected" in loop.results[-1].reason
+    assert abs(loop.commands[-1][0] - loop.commands[-2][0]) < 1e-9  # stopped
+    loop.core.on_arm_status(ArmStatus())  # the firmware recovered: the e-stop stays latched
+    assert "e-stop active" in loop.core.on_chunk(loop.now, loop.joint_chunk(0.1))
+    loop.core.release_estop()
+    assert loop.core.on_chunk(loop.now, loop.joint_chunk(0.1)) is None
+
+
+def test_a_firmware_hold_stops_the_arm_refuses_chunks_and_lifts_when_it_clears():
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(0.5))
+    loop.run(0.2)
+    loop.core.on_arm_status(ArmStatus(ctrl_mode=0x02))  # someone switched the arm to teach mode
+    loop.run(1.0)
+    assert loop.results[-1].state == State.HOLDING and "teach" in loop.results[-1].reason
+    assert abs(loop.commands[-1][0] - loop.commands[-2][0]) < 1e-9
+    assert "firmware" in loop.core.on_chunk(loop.now, loop.joint_chunk(0.1))
+    loop.core.on_arm_status(ArmStatus())
+    assert loop.core.on_chunk(loop.now, loop.joint_chunk(0.1)) is None
+    loop.run(0.2)
+    assert loop.results[-1].state == State.TRACKING
+
+
+def test_a_joint_the_firmware_flags_at_its_limit_is_not_driven_further_out():
+    # joint2 at home (1.5 rad) lies below the middle of its range (0..3.14): down is out, up is in.
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_arm_status(ArmStatus(angle_limit=(False, True, False, False, False, False)))
+
+    def joint2_chunk(offset):
+        rows = np.tile(loop.arm, (10, 1))
+        rows[:, 1] += np.linspace(offset / 10, offset, 10)
+        return Chunk(loop.now, "joint_absolute@1", 10, 7, 0.1, rows.ravel())
+
+    loop.core.on_chunk(loop.now, joint2_chunk(-0.2))
+    loop.run(0.3)
+    assert loop.results[-1].state == State.HOLDING
+    assert any("firmware flags it" in r.reason for r in loop.results)
+    assert abs(loop.arm[1] - HOME[1]) < 0.01
+    loop.core.on_chunk(loop.now, joint2_chunk(0.05))  # back towards the middle: allowed
+    loop.run(1.5)
+    assert loop.arm[1] == pytest.approx(HOME[1] + 0.05, abs=0.005)
+
+
+def test_a_chunk_computed_before_the_arm_was_moved_by_something_else_is_refused():
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    observed = loop.now - loop.dt  # the last state before the push
+    loop.arm = loop.arm + [0.5, 0, 0, 0, 0, 0, 0]  # pushed (a hand, a sim reset)
+    loop.run(0.05)
+    reason = loop.core.on_chunk(loop.now, loop.joint_chunk(0.1, stamp=observed))
+    assert reason is not None and "before the executor started again" in reason
+    assert loop.core.on_chunk(loop.now, loop.joint_chunk(0.1)) is None  # one from after the push is fine
+
+
+def test_a_gap_in_joint_states_restarts_from_the_measured_arm_and_drops_the_plan():
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(0.5))
+    loop.run(0.1)
+    loop.now += 0.3  # no states for 0.3 s (the sim settles a new episode, a driver stalls)
+    moved = loop.arm.copy()
+    loop.run(0.2)
+    assert loop.results[-1].state == State.IDLE  # the old chunk is gone
+    np.testing.assert_allclose(loop.commands[-1], moved, atol=1e-9)

@@ -59,7 +59,7 @@ def test_in_lockstep_the_bridge_and_the_policy_agree_on_what_an_inference_costs(
     graph = build_graph(GraphOptions(timing_mode="lockstep", checkpoint="/ckpt", policy_latency_s=0.03,
                                      camera_size=128))
     assert graph.node("piper_sim_bridge").parameters["lockstep_policy_latency_s"] == 0.03
-    assert graph.node("piper_sim_bridge").parameters["lockstep_wait_for"] == "joint_command,action_chunk"
+    assert graph.node("piper_sim_bridge").parameters["lockstep_wait_for"] == "joint_command,action_chunk,chunk_receipt,episode"
     policy = graph.node("policy").parameters
     assert (policy["lockstep_latency_s"], policy["camera_size"]) == (0.03, 128)
     realtime = build_graph(GraphOptions(checkpoint="/ckpt"))
@@ -139,8 +139,9 @@ def test_lockstep_waits_for_the_policy_only_when_one_answers():
             "lockstep_wait_for"]
 
     assert waits() == "joint_command"
-    assert waits(checkpoint="runs/vla") == "joint_command,action_chunk"
-    assert waits(expert_policy=True) == "joint_command,action_chunk"
+    # The executor confirms each chunk, and the policy node each episode and subtask start.
+    assert waits(checkpoint="runs/vla") == "joint_command,action_chunk,chunk_receipt,episode"
+    assert waits(expert_policy=True) == "joint_command,action_chunk,chunk_receipt"
 
 
 def test_the_expert_policy_replaces_the_policy_node_in_the_sim():

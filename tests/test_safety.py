@@ -375,3 +375,17 @@ def test_an_arm_far_from_its_command_fails_the_tracking_check_naming_the_joint()
     measured[3] = 0.5
     violation = check_tracking(measured, np.zeros(6), 0.2)
     assert violation.rule == "tracking_error" and violation.detail.startswith("joint4 is 0.500 rad")
+
+
+def test_a_joint_the_firmware_flags_at_a_limit_may_move_back_in_but_not_out():
+    description = load_description()
+    before = np.array(HOME_ARM_POSITIONS)
+    middle = (description.arm[1].lower + description.arm[1].upper) / 2
+    inwards, outwards = before.copy(), before.copy()
+    inwards[1] += 0.001 * np.sign(middle - before[1])
+    outwards[1] -= 0.001 * np.sign(middle - before[1])
+    assert check_joint_limits(inwards, description, 0.02, before, flagged=(1,)) is None
+    assert check_joint_limits(before, description, 0.02, before, flagged=(1,)) is None  # holding still
+    violation = check_joint_limits(outwards, description, 0.02, before, flagged=(1,))
+    assert violation is not None and "joint2 moves outwards" in violation.detail and "firmware" in violation.detail
+    assert check_joint_limits(outwards, description, 0.02, before) is None  # unflagged, the same step is fine

@@ -65,6 +65,46 @@ def test_with_a_policy_latency_a_frame_is_awaited_that_long_after_it_and_a_statu
         assert stamp_of(watch.images[SCENE][-1]) == pytest.approx(stamp_of(frame) + 0.1, abs=1e-6)
 
 
+def test_each_episode_waits_until_the_policy_has_taken_it_in(processes, ros_node):
+    # A frame of a new episode must never reach a policy still in the old one: with `episode` awaited,
+    # sim time stands still after the status that starts an episode until PolicyStatus names it.
+    start_bridge(processes, "episode_bridge", timing_mode="lockstep", lockstep_wait_for="episode", start_enabled=True)
+    watch = Watch(ros_node)
+    status = ros_node.create_publisher(PolicyStatus, "policy_status", 10)
+    assert spin_until(ros_node, lambda: len(watch.episodes) >= 2, 40)  # sent again while it waits
+    watch.spin(0.5)
+    first = watch.episodes[-1]
+    assert {stamp_of(e) for e in watch.episodes} == {stamp_of(first)} and first.elapsed_s == 0.0
+    status.publish(PolicyStatus(episode_id=first.episode_id, subtask=0))
+    assert spin_until(ros_node, lambda: watch.clocks and watch.clocks[-1] > stamp_of(first) + 0.5, 20)
+    assert watch.reset(["open_drawer"], 1, "A").success
+    watch.spin(0.5)
+    second = watch.episodes[-1]
+    assert second.episode_id == first.episode_id + 1
+    assert watch.clocks[-1] <= stamp_of(second) + 1e-6  # not a tick of the new episode yet
+    status.publish(PolicyStatus(episode_id=second.episode_id, subtask=0))
+    assert spin_until(ros_node, lambda: watch.clocks[-1] > stamp_of(second) + 0.5, 20)
+
+
+def test_a_frame_answered_with_a_chunk_waits_until_the_executor_confirms_it(processes, ros_node):
+    # The chunk reaches the bridge and the executor on different paths; sim time must not run on before the
+    # executor has it, or it would take effect a tick later on a busy machine.
+    from std_msgs.msg import Header
+
+    start_bridge(processes, "receipt_bridge", timing_mode="lockstep", lockstep_wait_for="action_chunk,chunk_receipt",
+                 start_enabled=True)
+    watch = Watch(ros_node)
+    status = ros_node.create_publisher(PolicyStatus, "policy_status", 10)
+    receipts = ros_node.create_publisher(Header, "chunk_receipts", 10)
+    assert spin_until(ros_node, lambda: bool(watch.images[SCENE]), 40)
+    frame = watch.images[SCENE][-1]
+    status.publish(PolicyStatus(observation_stamp=frame.header.stamp, chunk_stamp=frame.header.stamp))
+    watch.spin(0.5)
+    assert watch.clocks[-1] == pytest.approx(stamp_of(frame), abs=1e-6)  # answered, but not yet received
+    receipts.publish(Header(stamp=frame.header.stamp))
+    assert spin_until(ros_node, lambda: watch.clocks[-1] > stamp_of(frame) + 0.01, 10)
+
+
 def test_free_running_lock_step_moves_sim_time_on_by_itself(processes, ros_node):
     start_bridge(processes, "free_bridge", timing_mode="lockstep")
     watch = Watch(ros_node)

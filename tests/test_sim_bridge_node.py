@@ -180,3 +180,47 @@ def test_a_reset_during_motion_is_clean(realtime):
     assert realtime.reset(["lift_blue_block"], 1, "A").success
     realtime.spin(1.0)
     assert abs(realtime.position()[0]) < 0.02  # back at home, not still heading for -0.4
+
+
+def test_the_driver_s_other_topics_are_published_as_the_driver_does(realtime):
+    from piper_msgs.msg import PiperStatusMsg
+
+    got: dict[str, list] = {"joint_states_feedback": [], "joint_ctrl": [], "arm_status": []}
+    node = realtime.node
+    for topic, kind in (("joint_states_feedback", JointState), ("joint_ctrl", JointState),
+                        ("arm_status", PiperStatusMsg)):
+        node.create_subscription(kind, topic, got[topic].append, 50)
+    assert spin_until(node, lambda: all(len(v) > 10 for v in got.values()), 20), {k: len(v) for k, v in got.items()}
+    feedback, ctrl, status = got["joint_states_feedback"][-1], got["joint_ctrl"][-1], got["arm_status"][-1]
+    assert list(feedback.name) == list(DRIVER_JOINT_NAMES) and len(feedback.effort) == 7
+    assert list(ctrl.name) == list(DRIVER_JOINT_NAMES) and len(ctrl.position) == 7
+    assert status.arm_status == 0 and status.err_code == 0
+    assert not any(getattr(status, f"communication_status_joint_{i}") for i in range(1, 7))
+
+
+def test_an_injected_firmware_fault_shows_on_arm_status_and_clears(realtime):
+    from piper_msgs.msg import PiperStatusMsg
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    statuses: list = []
+    node = realtime.node
+    node.create_subscription(PiperStatusMsg, "arm_status", statuses.append, 50)
+    client = node.create_client(SetParameters, "/bridge_under_test/set_parameters")
+    assert spin_until(node, client.service_is_ready, 20)
+
+    def set_faults(**values):
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]))
+        assert spin_until(node, future.done, 10)
+        return future.result().results
+
+    assert all(r.successful for r in set_faults(fault_arm_status=0x05, fault_communication_joints="4"))
+    # rclpy applies the parameters of one request one at a time: wait for the status that shows both.
+    assert spin_until(node, lambda: statuses and statuses[-1].arm_status == 0x05 and
+                      statuses[-1].communication_status_joint_4, 10)
+    assert not statuses[-1].communication_status_joint_3
+    refused = set_faults(fault_angle_limit_joints="9")
+    assert not refused[0].successful and "fault_angle_limit_joints" in refused[0].reason
+    assert all(r.successful for r in set_faults(fault_arm_status=0, fault_communication_joints=""))
+    assert spin_until(node, lambda: statuses[-1].arm_status == 0 and not statuses[-1].communication_status_joint_4, 10)

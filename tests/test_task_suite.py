@@ -118,6 +118,19 @@ def test_each_planned_instruction_is_a_paraphrase_of_its_task(suite):
         assert instruction in suite.task(task).instructions
 
 
+def test_instructions_given_with_the_episode_replace_the_paraphrases_and_change_nothing_else(suite):
+    drawn = plan_episode(suite, ["open_drawer", "lift_blue_block"], 3, "A")
+    said = plan_episode(suite, ["open_drawer", "lift_blue_block"], 3, "A", instructions=["pull it", "up with blue"])
+    assert said.instructions == ("pull it", "up with blue")
+    assert (said.objects, said.drawer_open) == (drawn.objects, drawn.drawer_open)
+
+
+@pytest.mark.parametrize("instructions, words", [(["only one"], "one per task"), (["a", " "], "empty instruction")])
+def test_instructions_that_do_not_fit_the_tasks_are_refused(suite, instructions, words):
+    with pytest.raises(ValueError, match=words):
+        plan_episode(suite, ["open_drawer", "lift_blue_block"], 3, "A", instructions=instructions)
+
+
 def test_a_chain_that_needs_the_drawer_open_plans_it_open(suite):
     assert plan_episode(suite, ["close_drawer"], 0, "A").drawer_open
     assert not plan_episode(suite, ["open_drawer"], 0, "A").drawer_open

@@ -3,7 +3,7 @@
 import importlib.metadata
 import sys
 
-OWN = {"ssm-vla-models", "ssm_vla_policy", "piper_sim_bridge", "ssm_vla_msgs", "pip"}
+OWN = {"ssm-vla-models", "ssm_vla_policy", "piper_sim_bridge", "ssm_vla_msgs", "piper_msgs", "pip"}
 HEADER = """\
 # Every pinned version, direct and transitive: `pip install -r requirements.txt -c constraints.txt`.
 # Regenerate with `make freeze` after changing requirements.txt. torch==2.13.0 is the CPU build here;

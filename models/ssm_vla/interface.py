@@ -36,6 +36,9 @@ class DriverTopics:
     joint_command: str = "joint_ctrl_single"  # sensor_msgs/JointState; stock launch remaps it to /joint_states
     end_pose: str = "end_pose"  # geometry_msgs/Pose (firmware FK; not the description's tool frame)
     enable: str = "enable_flag"  # std_msgs/Bool
+    arm_status: str = "arm_status"  # piper_msgs/PiperStatusMsg: the firmware's status, from the driver's loop
+    joint_states_feedback: str = "joint_states_feedback"  # sensor_msgs/JointState, as joint_states
+    joint_ctrl: str = "joint_ctrl"  # sensor_msgs/JointState: the targets the driver last sent, read back
 
 
 @dataclass(frozen=True)
@@ -44,6 +47,7 @@ class StackTopics:
 
     observation: str = "observation"  # ssm_vla_msgs/Observation
     action_chunk: str = "action_chunk"  # ssm_vla_msgs/ActionChunk
+    chunk_receipts: str = "chunk_receipts"  # std_msgs/Header, stamp = a chunk the executor received (lock-step sims)
     latent_plan: str = "latent_plan"  # ssm_vla_msgs/LatentPlan
     policy_status: str = "policy_status"  # ssm_vla_msgs/PolicyStatus
     instruction: str = "instruction"  # std_msgs/String

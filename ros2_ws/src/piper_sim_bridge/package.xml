@@ -14,6 +14,8 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ssm_vla_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>piper_msgs</exec_depend>
   <!-- Shares the node runtime (parameters, diagnostics, clean exit) with the policy package. -->
   <exec_depend>ssm_vla_policy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

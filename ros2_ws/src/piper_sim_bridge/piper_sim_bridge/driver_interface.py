@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -107,3 +108,47 @@ def joint_state_fields(state: RobotState) -> tuple[list[str], list[float], list[
         [float(v) for v in state.arm_velocities],
         [*map(float, state.arm_efforts), float(state.gripper_effort)],
     )
+
+
+# -- arm_status (piper_msgs/PiperStatusMsg) ------------------------------------------------------------------
+
+CTRL_MODE_STANDBY, CTRL_MODE_CAN = 0x00, 0x01
+MOVE_J = 0x01
+REACHED_RAD = 0.0175  # motion_status "reached": every arm joint within 1 degree of its target
+ANGLE_LIMIT_FLAG_RAD = 0.01  # the sim flags a joint pushed this far past a hard limit (the executor's tolerance)
+
+
+@dataclass(frozen=True)
+class FirmwareFault:
+    """Errors a test injects into the sim's arm_status (the sim_bridge's fault_* parameters)."""
+
+    arm_status: int = 0x00
+    err_code: int = 0
+    ctrl_mode: int | None = None  # None: what the sim is really in
+    angle_limit_joints: tuple[int, ...] = ()  # 1-based, as the message's field names
+    communication_joints: tuple[int, ...] = ()
+
+
+def arm_status_fields(state: RobotState, target: JointTarget, description: RobotDescription, enabled: bool,
+                      commanded: bool, fault: FirmwareFault) -> dict:
+    """The PiperStatusMsg fields the driver would publish for this state, with the fault laid over them.
+
+    ctrl_mode is CAN command mode once an enabled arm has taken a command (the driver's MotionCtrl_2 before
+    every JointCtrl switches it), standby before; a joint pushed past a hard limit is flagged."""
+    past = [not limits.contains(value, -ANGLE_LIMIT_FLAG_RAD)
+            for limits, value in zip(description.arm, state.arm_positions, strict=True)]
+    reached = bool(np.all(np.abs(np.asarray(state.arm_positions) - np.asarray(target.arm)) <= REACHED_RAD))
+    ctrl_mode = CTRL_MODE_CAN if enabled and commanded else CTRL_MODE_STANDBY
+    fields = {
+        "ctrl_mode": ctrl_mode if fault.ctrl_mode is None else fault.ctrl_mode,
+        "arm_status": fault.arm_status,
+        "mode_feedback": MOVE_J if commanded else 0,
+        "teach_status": 0,
+        "motion_status": 0 if reached else 1,
+        "trajectory_num": 0,
+        "err_code": fault.err_code,
+    }
+    for i in range(1, 7):
+        fields[f"joint_{i}_angle_limit"] = past[i - 1] or i in fault.angle_limit_joints
+        fields[f"communication_status_joint_{i}"] = i in fault.communication_joints
+    return fields

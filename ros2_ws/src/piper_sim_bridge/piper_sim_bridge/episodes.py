@@ -42,11 +42,12 @@ class EpisodeSpec:
 
 
 def plan_episode(suite: TaskSuite, tasks: list[str] | tuple[str, ...], seed: int, variant: str,
-                 chain_length: int = 5) -> EpisodeSpec:
+                 chain_length: int = 5, instructions: list[str] | tuple[str, ...] = ()) -> EpisodeSpec:
     """The start of an episode: task chain, instructions, object placements, drawer state.
 
     With no tasks, a random valid chain of `chain_length` tasks is drawn. The result depends only
-    on (tasks, seed, variant).
+    on (tasks, seed, variant). `instructions`, one per task, replace the suite's paraphrases (the
+    draw from the seed still happens, so the scene is the same either way).
     """
     suite.variant(variant)
     rng = np.random.default_rng([int(seed), ord(variant[0])])
@@ -65,8 +66,14 @@ def plan_episode(suite: TaskSuite, tasks: list[str] | tuple[str, ...], seed: int
     else:
         drawer = drawer_states[0]
         tasks = suite.sample_chain(rng, chain_length, dict(suite.initial_facts, drawer=drawer))
-    instructions = tuple(str(rng.choice(suite.task(t).instructions)) for t in tasks)
-    return EpisodeSpec(tuple(tasks), int(seed), variant, instructions, drawer == "open", _place_objects(suite, rng))
+    drawn = tuple(str(rng.choice(suite.task(t).instructions)) for t in tasks)
+    if instructions:
+        if len(instructions) != len(tasks):
+            raise ValueError(f"{len(instructions)} instructions for {len(tasks)} tasks {list(tasks)}: give one per task")
+        if not all(str(text).strip() for text in instructions):
+            raise ValueError(f"empty instruction in {list(instructions)}")
+        drawn = tuple(str(text).strip() for text in instructions)
+    return EpisodeSpec(tuple(tasks), int(seed), variant, drawn, drawer == "open", _place_objects(suite, rng))
 
 
 def _place_objects(suite: TaskSuite, rng: np.random.Generator) -> dict[str, ObjectStart]:

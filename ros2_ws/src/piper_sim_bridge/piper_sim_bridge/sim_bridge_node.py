@@ -1,16 +1,21 @@
 """sim_bridge: the PyBullet Piper behind the real driver's topics, with cameras and episodes.
 
-Driver side (as piper_ctrl_single_node): publishes joint_states_single (joint1..joint6 + gripper
-opening in metres) at 200 Hz, end_pose / end_pose_stamped (link6 flange in base_link, from the
-description's kinematics); takes joint_ctrl_single (see driver_interface.py for the rules) and
-enable_flag, ignoring commands until enabled and holding the last target when commands stop.
+Driver side (as piper_ctrl_single_node): publishes joint_states_single and joint_states_feedback
+(joint1..joint6 + gripper opening in metres), joint_ctrl (the targets it holds), arm_status
+(piper_msgs/PiperStatusMsg; faults can be injected with the fault_* parameters) at 200 Hz, and
+end_pose / end_pose_stamped (link6 flange in base_link, from the description's kinematics); takes
+joint_ctrl_single (see driver_interface.py for the rules) and enable_flag, ignoring commands until
+enabled and holding the last target when commands stop.
 
 Sim side: RGB (rgb8) + metric depth (32FC1) + CameraInfo per camera, stamped with the camera's
 optical frame id (scene_camera_optical_frame, wrist_camera_optical_frame: frames of the robot
 description; no TF is published); /clock; episode_status; the reset_episode service.
 
 Timing: `realtime` steps at wall-clock speed; `lockstep` steps as fast as the awaited streams
-answer (lockstep_wait_for), so an episode's outcome does not depend on the machine's speed.
+answer (lockstep_wait_for), so an episode's outcome does not depend on the machine's speed. When a
+policy node answers the frames, `episode` in lockstep_wait_for also waits at the start of every
+episode and subtask until the policy has acknowledged it (PolicyStatus.episode_id, subtask), so the
+next frame never reaches a policy still in the old one.
 Other nodes use use_sim_time:=true.
 """
 
@@ -23,15 +28,19 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from geometry_msgs.msg import Pose, PoseStamped
+from piper_msgs.msg import PiperStatusMsg
+from rcl_interfaces.msg import SetParametersResult
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, Header
 
 from piper_sim_bridge.driver_interface import (
     CommandRejected,
+    FirmwareFault,
+    arm_status_fields,
     command_layout_problem,
     joint_state_fields,
     parse_joint_command,
@@ -70,6 +79,7 @@ class _ResetRequest:
     tasks: list[str]
     seed: int
     variant: str
+    instructions: list[str] = field(default_factory=list)
     done: threading.Event = field(default_factory=threading.Event)
     result: tuple[bool, str] | None = None
     status: EpisodeStatus | None = None
@@ -79,6 +89,38 @@ def _csv(text: str) -> list[str]:
     return [item.strip() for item in text.split(",") if item.strip()]
 
 
+def _segment_key(episode_id: int, subtask: int) -> float:
+    """(episode, subtask) as one number that grows with both (a chain has far fewer than 1000 subtasks)."""
+    return float(episode_id) * 1000.0 + float(subtask)
+
+
+FAULT_PARAMETERS = ("fault_arm_status", "fault_err_code", "fault_ctrl_mode", "fault_angle_limit_joints",
+                    "fault_communication_joints")
+
+
+def fault_from_parameters(values: dict) -> FirmwareFault:
+    """The injected fault the fault_* parameters describe; ValueError names a bad one."""
+    def joints(name: str) -> tuple[int, ...]:
+        try:
+            found = tuple(int(item) for item in _csv(values[name]))
+        except ValueError:
+            raise ValueError(f"{name}: a comma-separated list of joint numbers 1..6, got {values[name]!r}") from None
+        if any(not 1 <= j <= 6 for j in found):
+            raise ValueError(f"{name}: joint numbers are 1..6, got {values[name]!r}")
+        return found
+
+    if not 0 <= values["fault_arm_status"] <= 0xFF:
+        raise ValueError(f"fault_arm_status must be a uint8 code, got {values['fault_arm_status']}")
+    if not -1 <= values["fault_ctrl_mode"] <= 0xFF:
+        raise ValueError(f"fault_ctrl_mode must be a uint8 code or -1, got {values['fault_ctrl_mode']}")
+    if not 0 <= values["fault_err_code"] < 2**63:
+        raise ValueError(f"fault_err_code must be >= 0, got {values['fault_err_code']}")
+    return FirmwareFault(arm_status=values["fault_arm_status"], err_code=values["fault_err_code"],
+                         ctrl_mode=None if values["fault_ctrl_mode"] < 0 else values["fault_ctrl_mode"],
+                         angle_limit_joints=joints("fault_angle_limit_joints"),
+                         communication_joints=joints("fault_communication_joints"))
+
+
 class SimBridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("piper_sim_bridge")
@@ -86,7 +128,9 @@ class SimBridgeNode(Node):
         self._mode = declare(self, "timing_mode", "realtime", "'realtime' or 'lockstep' (as fast as the graph answers).")
         wait_for = _csv(declare(self, "lockstep_wait_for", "",
                                 "Comma-separated streams lock-step waits for: joint_command (every tick), "
-                                "action_chunk (every camera frame). Empty: free-running."))
+                                "action_chunk (every camera frame), chunk_receipt (with action_chunk: a frame answered "
+                                "with a chunk waits until the executor has it), episode (the policy's acknowledgement "
+                                "of each episode and subtask start). Empty: free-running."))
         self._wait_warn_s = declare(self, "lockstep_warn_after_s", 5.0, "Warn when a lock-step wait exceeds this (wall s).")
         self._answer_latency_s = declare(
             self, "lockstep_policy_latency_s", 0.0,
@@ -105,6 +149,23 @@ class SimBridgeNode(Node):
                                    "power-on rest pose, all joints at 0 rad, on joint2's and joint3's limits).")
         if self._start_pose not in START_POSES:
             raise NodeConfigError(f"start_pose must be one of {', '.join(START_POSES)}, got {self._start_pose!r}")
+        fault_values = {
+            "fault_arm_status": declare(self, "fault_arm_status", 0, "Tests: arm_status code to report (0 normal, "
+                                        "1 e-stop, 7 collision, ...: firmware_status.py); settable at run time."),
+            "fault_err_code": declare(self, "fault_err_code", 0, "Tests: err_code to report; settable at run time."),
+            "fault_ctrl_mode": declare(self, "fault_ctrl_mode", -1, "Tests: ctrl_mode to report (-1: the sim's own; "
+                                       "2 teach, 3 Ethernet, ...); settable at run time."),
+            "fault_angle_limit_joints": declare(self, "fault_angle_limit_joints", "", "Tests: joints (1..6, "
+                                                "comma-separated) to flag at an angle limit; settable at run time."),
+            "fault_communication_joints": declare(self, "fault_communication_joints", "", "Tests: joints (1..6, "
+                                                  "comma-separated) to flag with a communication error."),
+        }
+        try:
+            self._fault = fault_from_parameters(fault_values)
+        except ValueError as exc:
+            raise NodeConfigError(str(exc)) from None
+        self._fault_values = fault_values
+        self._commanded = False  # an enabled arm took a command: the firmware is in CAN command mode
         expert = declare(self, "expert_policy", False,
                          "Answer every Observation with the scripted expert's ActionChunk (for demonstrations).")
         if self._mode not in ("realtime", "lockstep"):
@@ -112,6 +173,8 @@ class SimBridgeNode(Node):
         unknown = [s for s in wait_for if s not in STREAMS]
         if unknown:
             raise NodeConfigError(f"lockstep_wait_for: unknown stream(s) {unknown}; known: {', '.join(STREAMS)}")
+        if "chunk_receipt" in wait_for and "action_chunk" not in wait_for:
+            raise NodeConfigError("lockstep_wait_for: chunk_receipt is part of action_chunk's answer: give both")
         self._wait_for = wait_for if self._mode == "lockstep" else []
         if not 0 < camera_hz <= CONTROL_HZ or abs(CONTROL_HZ / camera_hz - round(CONTROL_HZ / camera_hz)) > 1e-9:
             raise NodeConfigError(f"camera_rate_hz must divide {CONTROL_HZ:g} Hz (e.g. 10, 20, 25, 40), got {camera_hz}")
@@ -133,6 +196,7 @@ class SimBridgeNode(Node):
         self._world = PiperWorld(cameras=cameras)
         self._lock = threading.RLock()
         self._barrier = StampBarrier()
+        self._episode_ack_due: float | None = None  # the (episode, subtask) key lock-step waits for, if any
         self._episode_id = 0
         self._run: EpisodeRun | None = None
         self._accepted = self._rejected = self._ignored = 0
@@ -157,13 +221,17 @@ class SimBridgeNode(Node):
             for c in cameras
         }
         self._episode_pub = self.create_publisher(EpisodeStatus, STACK.episode_status, 10)
+        self._feedback_pub = self.create_publisher(JointState, DRIVER.joint_states_feedback, 10)
+        self._joint_ctrl_pub = self.create_publisher(JointState, DRIVER.joint_ctrl, 10)
+        self._arm_status_pub = self.create_publisher(PiperStatusMsg, DRIVER.arm_status, 10)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_subscription(JointState, DRIVER.joint_command, self._on_command, 10)
         self.create_subscription(Bool, DRIVER.enable, self._on_enable, 10)
-        self.create_subscription(ActionChunk, STACK.action_chunk,
-                                 lambda m: self._barrier.note("action_chunk", to_seconds(m.header.stamp)), 10)
+        self.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk_seen, 10)
+        self.create_subscription(Header, STACK.chunk_receipts,
+                                 lambda m: self._barrier.note("chunk_receipt", to_seconds(m.stamp)), 10)
         # A policy that replans every few frames passes over the others, and says so in its status.
-        self.create_subscription(PolicyStatus, STACK.policy_status,
-                                 lambda m: self._barrier.note("action_chunk", to_seconds(m.observation_stamp)), 10)
+        self.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, 10)
         self.create_service(ResetEpisode, STACK.reset_episode_service, self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
         self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._diagnostics.publish) if expert else None
@@ -196,6 +264,7 @@ class SimBridgeNode(Node):
                 self._world.command(JointTarget(arm, 0.0, self._world.target.speed_fraction,
                                                 self._world.target.gripper_force))
             self._enabled = bool(msg.data)
+            self._commanded = self._commanded and self._enabled
             self._world.limp = not self._enabled  # DisableArm turns the motor drivers off: the arm is limp
         if changed:
             self.get_logger().info(f"arm {'enabled' if msg.data else 'disabled (motors off: limp)'}")
@@ -211,6 +280,7 @@ class SimBridgeNode(Node):
                 target = parse_joint_command(msg.name, msg.position, msg.velocity, msg.effort,
                                              self._world.description, self._world.target)
                 self._world.command(target)
+                self._commanded = True
                 self._accepted += 1
                 layout = command_layout_problem(msg.name)
                 if layout is not None:
@@ -223,10 +293,35 @@ class SimBridgeNode(Node):
         finally:
             self._barrier.note("joint_command", to_seconds(msg.header.stamp))
 
+    def _on_chunk_seen(self, msg: ActionChunk) -> None:
+        self._barrier.note("policy_chunk", to_seconds(msg.header.stamp))
+        self._barrier.note("action_chunk", to_seconds(msg.header.stamp))
+
+    def _on_policy_status(self, msg: PolicyStatus) -> None:
+        self._barrier.note("policy_chunk", to_seconds(msg.chunk_stamp))  # first: the answer may be this chunk
+        self._barrier.note("action_chunk", to_seconds(msg.observation_stamp))
+        self._barrier.note("episode", _segment_key(msg.episode_id, msg.subtask))
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        faults = {p.name: p.value for p in parameters if p.name in FAULT_PARAMETERS}
+        if not faults:
+            return SetParametersResult(successful=True)
+        values = {**self._fault_values, **faults}
+        try:
+            fault = fault_from_parameters(values)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        with self._lock:
+            self._fault, self._fault_values = fault, values
+        self.get_logger().warn(f"arm_status fault injected: {fault}" if fault != FirmwareFault() else
+                               "arm_status faults cleared")
+        return SetParametersResult(successful=True)
+
     def _on_reset(self, request: ResetEpisode.Request, response: ResetEpisode.Response):
         # The sim loop's thread does the reset: one thread owns all stepping, so an episode runs the
         # same whichever thread asked for it.
-        pending = _ResetRequest(list(request.tasks), request.seed, request.variant or self._variant)
+        pending = _ResetRequest(list(request.tasks), request.seed, request.variant or self._variant,
+                                list(request.instructions))
         self._requests.put(pending)
         if not pending.done.wait(RESET_TIMEOUT_S):
             response.success, response.message = False, f"the sim loop did not reset within {RESET_TIMEOUT_S} s"
@@ -241,16 +336,16 @@ class SimBridgeNode(Node):
         served = False
         while not self._requests.empty():
             pending = self._requests.get_nowait()
-            pending.result = self._reset(pending.tasks, pending.seed, pending.variant)
+            pending.result = self._reset(pending.tasks, pending.seed, pending.variant, pending.instructions)
             if self._run is not None:
                 pending.status = episode_status(self._run, self._episode_id, self._world.sim_time)
             pending.done.set()
             served = True
         return served
 
-    def _reset(self, tasks: list[str], seed: int, variant: str) -> tuple[bool, str]:
+    def _reset(self, tasks: list[str], seed: int, variant: str, instructions=()) -> tuple[bool, str]:
         try:
-            spec = plan_episode(self._suite, tasks, seed, variant)
+            spec = plan_episode(self._suite, tasks, seed, variant, instructions=instructions)
         except (KeyError, ValueError) as exc:
             message = str(exc.args[0]) if exc.args else str(exc)
             self.get_logger().error(f"reset refused: {message}")
@@ -269,6 +364,7 @@ class SimBridgeNode(Node):
             if self._expert is not None:
                 self._expert.new_episode(self._run, self._episode_id)
             self._episode_pub.publish(episode_status(self._run, self._episode_id, self._world.sim_time))
+            self._expect_segment_ack()
         return True, f"episode {self._episode_id}: {', '.join(spec.tasks)} (seed {seed}, variant {variant})"
 
     # -- the sim loop ----------------------------------------------------------------------------
@@ -289,6 +385,7 @@ class SimBridgeNode(Node):
             self._serve_requests()
             if self._run is None:  # the first episode failed to start
                 return
+            self._await_segment_ack()
             with self._lock:
                 now_s = self._world.sim_time
                 # Frames are phase-locked to the episode start: rendering updates PyBullet's cached
@@ -305,6 +402,8 @@ class SimBridgeNode(Node):
             for stream in self._wait_for:
                 if self._world.sim_time != now_s:  # a reset during the last wait: this tick is gone
                     break
+                if stream in ("episode", "chunk_receipt"):  # at the loop's top; part of action_chunk's answer
+                    continue
                 if stream == "joint_command":
                     self._await(stream, now_s)
                     continue
@@ -315,8 +414,11 @@ class SimBridgeNode(Node):
             with self._lock:
                 if self._world.sim_time == now_s:  # a reset may have moved time on meanwhile
                     self._world.step()
+                    subtask = self._run.current
                     if self._run.update() or self._world.tick % EPISODE_STATUS_EVERY_TICKS == 0:
                         self._episode_pub.publish(episode_status(self._run, self._episode_id, self._world.sim_time))
+                    if self._run.current != subtask:
+                        self._expect_segment_ack()
             if self._mode == "realtime":
                 next_wall += period
                 delay = next_wall - time.monotonic()
@@ -329,12 +431,41 @@ class SimBridgeNode(Node):
                 self._rtf = (self._world.sim_time - rtf_sim) / (wall - rtf_wall)
                 rtf_wall, rtf_sim = wall, self._world.sim_time
 
+    def _expect_segment_ack(self) -> None:
+        """After publishing the status that starts an episode or subtask: lock-step waits for the policy to take
+        it in before the next tick."""
+        if "episode" in self._wait_for:
+            self._episode_ack_due = _segment_key(self._episode_id, self._run.current)
+
+    def _await_segment_ack(self) -> None:
+        started = warned = time.monotonic()
+        while self._episode_ack_due is not None and not self._stop.is_set():
+            key = self._episode_ack_due
+            if self._barrier.wait("episode", key, LOCKSTEP_RESEND_S, cancelled=self._stop.is_set):
+                if self._episode_ack_due == key:
+                    self._episode_ack_due = None
+                continue
+            if self._serve_requests():  # a reset: its own key is due now
+                continue
+            with self._lock:  # a policy that joined late (or missed it) hears the status again
+                self._episode_pub.publish(episode_status(self._run, self._episode_id, self._world.sim_time))
+            if time.monotonic() - warned >= self._wait_warn_s:
+                warned = time.monotonic()
+                self.get_logger().warn(f"lock-step: waiting {warned - started:.0f} s for the policy to take in episode "
+                                       f"{self._episode_id}, subtask {self._run.current + 1}")
+
     def _await(self, stream: str, time_s: float) -> None:
         """Block until `stream` answers time_s, re-sending this tick's messages every so often:
         a node that joined late (or missed the first send) then still gets the state to answer."""
         started = warned = time.monotonic()
         self._waiting_since = started
-        while not self._barrier.wait(stream, time_s, LOCKSTEP_RESEND_S, cancelled=self._stop.is_set):
+        def answered() -> bool:
+            if stream == "action_chunk":
+                return self._barrier.wait_answered(time_s, "chunk_receipt" in self._wait_for, LOCKSTEP_RESEND_S,
+                                                   cancelled=self._stop.is_set)
+            return self._barrier.wait(stream, time_s, LOCKSTEP_RESEND_S, cancelled=self._stop.is_set)
+
+        while not answered():
             if self._stop.is_set() or self._serve_requests():  # a reset moves time on: stop waiting
                 break
             with self._lock:
@@ -349,7 +480,8 @@ class SimBridgeNode(Node):
 
     def _publish_state(self, now_s: float, frame: bool) -> None:
         t = to_time(now_s)
-        names, position, velocity, effort = joint_state_fields(self._world.robot_state())
+        robot = self._world.robot_state()
+        names, position, velocity, effort = joint_state_fields(robot)
         state = JointState(name=names, position=position, velocity=velocity, effort=effort)
         state.header.stamp = t
         flange = pose_message(self._world.link_pose("link6"))
@@ -371,11 +503,25 @@ class SimBridgeNode(Node):
         sent += images
         for publisher, message in sent:
             publisher.publish(message)
+        self._publish_driver_extras(t, state, robot)
         self._sent = sent
         if frame:  # the images alone: a re-sent clock or joint state would move time back for every node
             self._frame_sent, self._frame_is_current = images, True
         else:
             self._frame_is_current = False
+
+    def _publish_driver_extras(self, t, state: JointState, robot) -> None:
+        """What the driver's loop also publishes; nothing waits for these, so lock-step never re-sends them."""
+        feedback = JointState(name=state.name, position=state.position, velocity=state.velocity, effort=state.effort)
+        feedback.header.stamp = t
+        target = self._world.target
+        ctrl = JointState(name=state.name, position=[*map(float, target.arm), float(target.gripper)])
+        ctrl.header.stamp = t
+        status = PiperStatusMsg(**arm_status_fields(robot, target, self._world.description, self._enabled,
+                                                    self._commanded, self._fault))
+        self._feedback_pub.publish(feedback)
+        self._joint_ctrl_pub.publish(ctrl)
+        self._arm_status_pub.publish(status)
 
     # -- health ----------------------------------------------------------------------------------
     def _collect_diagnostics(self):

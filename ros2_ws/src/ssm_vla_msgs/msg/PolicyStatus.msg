@@ -24,6 +24,16 @@ uint64 chunks_published
 # due for a replan, paused, refused). A lock-step simulator waits for this or for the chunk.
 builtin_interfaces/Time observation_stamp
 
+# Stamp of the newest Observation answered with an action chunk (published before this status). A lock-step
+# simulator that also waits for the executor's chunk_receipts knows from it that a chunk is on its way.
+builtin_interfaces/Time chunk_stamp
+
+# The sim episode and subtask (EpisodeStatus.episode_id, current_subtask) whose start the node has taken in:
+# history cleared, instruction taken. A lock-step simulator waits for this before it sends the frames that
+# follow, so a frame of the new subtask never meets the old one's history or instruction. 0, 0 on a robot.
+uint32 episode_id
+uint32 subtask
+
 # Seconds: wall time of the last inference, and age of the newest observation when it was used.
 float64 last_inference_s
 float64 observation_age_s

@@ -2,8 +2,8 @@
 
 The graph (started by `ssm-vla eval`): sim bridge in lock-step, camera ingest, executor, and the policy
 node (or the bridge's scripted expert, the harness's own check). This module is the operator: per chain
-it resets the sim to the chain's seeded start, tells the policy each subtask's instruction, and watches
-the bridge's episode status. A subtask succeeds when the suite's predicate holds (the bridge judges, and
+it resets the sim to the chain's seeded start with the chain's instructions (the episode announces each
+as its subtask starts, and the policy takes it from there), and watches the bridge's episode status. A subtask succeeds when the suite's predicate holds (the bridge judges, and
 starts the next subtask from the scene as it is); it fails when its time limit (sim seconds since it
 started) passes, and the chain ends there.
 """
@@ -28,6 +28,7 @@ from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
 from ssm_vla_policy.inference.observations import rgb_array, stamp_ns
 
 EXECUTOR_SAFETY = "executor: safety"  # diagnostics status with the executor's hold counters
+SIM_COMMANDS = "sim_bridge: commands"  # diagnostics status saying whether the (simulated) arm is enabled
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,9 @@ class Evaluator(GraphOperator):
         return int(self.diagnostic_value(EXECUTOR_SAFETY, key, "0") or 0)
 
     def wait_until_ready(self, timeout_s: float = 120.0) -> None:
-        """The sim's reset service, and the policy loaded (its first episode must not start before)."""
+        """The sim's reset service, the policy loaded, and the arm enabled: the first episode must not start
+        before. The executor enables the driver once (auto_enable) and the driver then closes the gripper; landing
+        inside an evaluated episode, at a tick that depends on the machine's load, that would change the run."""
         deadline = time.monotonic() + timeout_s
         self.wait_for_services((self.reset_client,), timeout_s)
         ready = (PolicyStatus.STATE_READY, PolicyStatus.STATE_RUNNING)
@@ -178,14 +181,20 @@ class Evaluator(GraphOperator):
             if time.monotonic() > deadline or self.stop.is_set():
                 raise OperatorError(f"the policy node was not ready within {timeout_s:.0f} s")
             self.spin(0.1)
+        while self.diagnostic_value(SIM_COMMANDS, "enabled") != "true":
+            if time.monotonic() > deadline or self.stop.is_set():
+                raise OperatorError(f"the arm was not enabled within {timeout_s:.0f} s (the executor's auto_enable)")
+            self.spin(0.1)
 
     def run(self, chain: PlannedChain,
             on_subtask: Callable[[SubtaskResult, list[RolloutFrame]], None] = lambda *_: None) -> ChainResult:
         """One chain; on_subtask(result, frames) after each subtask (frames: empty unless capturing)."""
         started = time.monotonic()
         result = ChainResult(chain.seed, chain.tasks)
-        self.say("")  # nothing of the last chain's instruction carries over
-        first = self.reset(chain.tasks, chain.seed, chain.variant)
+        # The episode carries the instructions: the policy (instruction_from_episode) takes each from
+        # episode_status at the sim tick its subtask starts. Said on a topic, its arrival would depend
+        # on the machine's load, and so would the run.
+        first = self.reset(chain.tasks, chain.seed, chain.variant, chain.instructions)
         episode = first.episode_id
         late0, holds0 = self._counter("late_chunk_holds"), self._counter("holds")
         self._counting = True
@@ -193,7 +202,6 @@ class Evaluator(GraphOperator):
         try:
             current, subtask_start = 0, float(first.elapsed_s)
             self._start_capture(first, subtask_start)
-            self.say(chain.instructions[0])
             while current < len(chain.tasks):
                 self.spin(0.05)
                 if self.stop.is_set():
@@ -215,8 +223,6 @@ class Evaluator(GraphOperator):
                         on_subtask(sub, self._take_frames())
                         current, subtask_start = current + 1, float(status.elapsed_s)
                         self._start_capture(status, subtask_start)
-                        if current < len(chain.tasks):
-                            self.say(chain.instructions[current])
                 if current < len(chain.tasks) and time.monotonic() - started > self.limits.wall_s_per_subtask * len(
                         chain.tasks):
                     raise OperatorError(f"chain seed {chain.seed}: not done after "

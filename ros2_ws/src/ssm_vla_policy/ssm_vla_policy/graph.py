@@ -100,9 +100,14 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         bridge = {"scene_variant": options.scene_variant, "timing_mode": options.timing_mode}
         if options.timing_mode == "lockstep":
             # Sim time waits for every executor command, and for the policy's answer to every frame
-            # (when there is a policy that answers: no checkpoint means no actions).
+            # (when there is a policy that answers: no checkpoint means no actions), a chunk counting once the
+            # executor confirms it has it; the policy node also acknowledges each episode and subtask start
+            # before the bridge sends it a frame of it.
             answers = options.expert_policy or bool(options.checkpoint)
-            bridge["lockstep_wait_for"] = "joint_command,action_chunk" if answers else "joint_command"
+            streams = ["joint_command"] + (["action_chunk", "chunk_receipt"] if answers else [])
+            if options.checkpoint and not options.expert_policy:
+                streams.append("episode")
+            bridge["lockstep_wait_for"] = ",".join(streams)
             if options.checkpoint and not options.expert_policy:
                 bridge["lockstep_policy_latency_s"] = options.policy_latency_s
         if options.expert_policy:
@@ -126,10 +131,9 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
     # the command stream steady whatever the driver's jitter (docs/EXECUTION.md, "Timing").
     executor_parameters["cycle_trigger"] = "joint_state" if lockstep else "timer"
     if lockstep and (options.expert_policy or options.checkpoint):
-        # A chunk takes effect two ticks after the tick the bridge awaited it in. One tick is not enough: the
-        # chunk and the next tick's state reach the executor at about the same time, in either order; the state
-        # after that is only sent once the executor has answered the one before, by when the chunk is in.
-        # The same command stream on every run, whatever the machine's load.
+        # A chunk takes effect two ticks after the tick the bridge awaited it in. The bridge leaves that tick
+        # only once the executor has confirmed the chunk (chunk_receipt), so it is queued before the next
+        # state; the same command stream on every run, whatever the machine's load.
         latency = 0.0 if options.expert_policy else options.policy_latency_s
         executor_parameters["lockstep_chunk_delay_s"] = round(latency + 2 * DRIVER_PERIOD_S, 6)
     if options.profile == "robot":

@@ -84,10 +84,11 @@ class GraphOperator:
     def say(self, text: str) -> None:
         self._instruction.publish(String(data=text))
 
-    def reset(self, tasks, seed: int, variant: str):
-        """Start an episode; its first EpisodeStatus (OperatorError if the sim refuses)."""
-        reset = self.call(self.reset_client, ResetEpisode.Request(tasks=list(tasks), seed=seed, variant=variant),
-                          "reset")
+    def reset(self, tasks, seed: int, variant: str, instructions=()):
+        """Start an episode (saying `instructions`, one per task, instead of the suite's); its first EpisodeStatus
+        (OperatorError if the sim refuses)."""
+        reset = self.call(self.reset_client, ResetEpisode.Request(tasks=list(tasks), seed=seed, variant=variant,
+                                                                  instructions=list(instructions)), "reset")
         if not reset.success:
             raise OperatorError(f"the sim refused the episode: {reset.message}")
         return reset.status

@@ -110,7 +110,7 @@ def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
     expert = args.policy == "expert"
     return GraphOptions(profile="sim", timing_mode=args.timing, scene_variant=args.variant,
                         publish_visual_cot=bool(args.report) and not expert,
-                        instruction_from_episode=not args.instructions,
+                        instruction_from_episode=True,  # --instructions travel with the episode too
                         expert_policy=expert, checkpoint="" if expert else args.checkpoint_path,
                         device=args.device, camera_size=camera_size, policy_latency_s=args.latency,
                         replan_every=args.replan_every, policy_threads=args.threads, flow_noise=args.flow_noise)

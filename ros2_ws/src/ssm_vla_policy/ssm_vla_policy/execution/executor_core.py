@@ -18,6 +18,7 @@ from ssm_vla.robot.description import HOME_ARM_POSITIONS, RobotDescription, load
 from ssm_vla.robot.kinematics import PiperKinematics
 
 from ssm_vla_policy.execution.chunks import Chunk, ChunkRejected, PlannedChunk, check_timing, plan_chunk
+from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity, Verdict, assess
 from ssm_vla_policy.execution.safety import (
     Action,
     SafetyConfig,
@@ -35,6 +36,7 @@ from ssm_vla_policy.execution.trajectory import (
 )
 
 HOME_DURATION_S = 4.0  # go-home move: slow, one waypoint
+SLOWEST_COMMAND_PERIOD_S = 0.05  # 20 Hz: slower, a 10 Hz chunk's rows are no longer followed
 
 
 class State(enum.Enum):
@@ -56,7 +58,14 @@ class ExecutorConfig:
     max_chunk_future_s: float = 0.05  # clocks disagree a little; more than this is a bug
     velocity_scale: float = 1.0  # of the firmware/URDF speed limits
     acceleration_scale: float = 1.0
+    # Seconds between commands: the driver's 200 Hz, or slower for a driver that cannot take that many.
+    command_period_s: float = CONTROL_PERIOD_S
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.command_period_s <= SLOWEST_COMMAND_PERIOD_S:
+            raise ValueError(f"command_period_s must be in (0, {SLOWEST_COMMAND_PERIOD_S}] s (at least "
+                             f"{1 / SLOWEST_COMMAND_PERIOD_S:g} Hz), got {self.command_period_s}")
 
 
 @dataclass
@@ -88,7 +97,13 @@ class ExecutorCore:
         self.limits = MotionLimits.for_piper(self.description, velocity_scale=self.config.velocity_scale,
                                              acceleration_scale=self.config.acceleration_scale)
         self.safety = SafetyLayer(self.config.safety, self.description)
-        self.trajectory = StreamingTrajectory(self.limits, CONTROL_PERIOD_S)
+        self.period_s = self.config.command_period_s
+        fastest_step = float(np.max(self.limits.max_velocity[:6])) * self.period_s
+        if self.config.safety.max_step_rad < fastest_step:
+            # Every command at full speed would then trip the jump backstop and hold.
+            raise ValueError(f"max_step_rad {self.config.safety.max_step_rad:g} is below one command's motion "
+                             f"at full speed ({fastest_step:.4f} rad in {self.period_s:g} s): raise it or the rate")
+        self.trajectory = StreamingTrajectory(self.limits, self.period_s)
         self.aggregator: ChunkAggregator | None = None
         self.counters = Counters()
         self.state = State.WAITING_FOR_STATE
@@ -96,14 +111,30 @@ class ExecutorCore:
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=400)  # 2 s of measured states
         self._sent: deque[np.ndarray] = deque(maxlen=2)  # the last two commands, for the safety rules
         self._needs_reset = True
+        self._restarted_s = float("-inf")  # when the executor last started again from the measured arm
+        self.firmware = Verdict(Severity.OK, "")  # the newest arm_status verdict
 
     # -- inputs -------------------------------------------------------------------------------
     def on_joint_state(self, now_s: float, positions: np.ndarray) -> None:
         positions = np.asarray(positions, dtype=float)
         if positions.shape != (7,) or not np.all(np.isfinite(positions)):
             return  # never fed to the watchdog: a malformed state counts as no state
+        if self._history and now_s - self._history[-1][0] > self.config.safety.state_timeout_s:
+            # States went missing (a driver stall, a sim reset): whatever was planned from the old ones is
+            # void; start again from where the arm now is, as after the state watchdog.
+            self._needs_reset = True
+            self._drop_chunks()
         self._history.append((now_s, positions))
         self.safety.state_watchdog.feed(now_s)
+
+    def on_arm_status(self, status: ArmStatus) -> Verdict:
+        """The firmware's own status: an e-stop finding latches the e-stop, a hold finding holds while it lasts,
+        and joints flagged at an angle limit may only move back in (firmware_status.py)."""
+        verdict = assess(status)
+        if verdict.severity is Severity.ESTOP:
+            self.safety.estop.trigger(f"firmware: {verdict.reason}")
+        self.firmware = verdict
+        return verdict
 
     def measured(self) -> np.ndarray | None:
         return self._history[-1][1] if self._history else None
@@ -113,9 +144,14 @@ class ExecutorCore:
         try:
             if self.safety.estop.active:
                 raise ChunkRejected(f"e-stop active ({self.safety.estop.reason}): release it first")
+            if self.firmware.severity is Severity.HOLD:
+                raise ChunkRejected(f"firmware: {self.firmware.reason}: holding until it clears")
             measured = self._state_at(chunk.stamp_s)
             if measured is None:
                 raise ChunkRejected("no joint state yet")
+            if chunk.stamp_s < self._restarted_s - 1e-9:
+                raise ChunkRejected(f"computed from an observation at {chunk.stamp_s:.3f} s, before the executor "
+                                    f"started again from the measured arm at {self._restarted_s:.3f} s")
             check_timing(chunk, now_s, self.config.max_chunk_age_s, self.config.max_chunk_future_s)
             box = self.config.safety.workspace
             planned = plan_chunk(chunk, measured[:6], self.kinematics, self.limits.max_velocity,
@@ -181,11 +217,15 @@ class ExecutorCore:
             self._sent.clear()
             self._sent.extend([start.copy(), start.copy()])
             self._needs_reset = False
+            self._restarted_s = now_s
             self.state = State.HOLDING if reason else State.IDLE
 
         if self.safety.estop.active:
             self._stop(State.ESTOP)
             reason = f"e-stop: {self.safety.estop.reason}"
+        elif self.firmware.severity is Severity.HOLD:
+            self._stop(State.HOLDING)
+            reason = f"firmware: {self.firmware.reason}"
         elif self.state == State.TRACKING:
             chunk_stale = self.safety.chunk_watchdog.check(now_s)
             if chunk_stale is not None or self.aggregator is None or self.aggregator.expired(now_s):
@@ -211,7 +251,8 @@ class ExecutorCore:
         if self.state == State.HOMING and sample.finished:
             self.state = State.IDLE
         violations = self.safety.check_command(self._sent[0][:6], self._sent[1][:6], command[:6], command[6],
-                                               CONTROL_PERIOD_S, self.kinematics.forward(command[:6])[:3, 3])
+                                               self.period_s, self.kinematics.forward(command[:6])[:3, 3],
+                                               self.firmware.limited_joints)
         action = self.safety.respond(violations)
         if action is not Action.SEND:
             self._count(violations)

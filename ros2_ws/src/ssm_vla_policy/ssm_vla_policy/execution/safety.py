@@ -105,18 +105,26 @@ def check_finite(values, what: str) -> Violation | None:
 
 
 def check_joint_limits(arm_q, description: RobotDescription, margin_rad: float, previous_q=None,
-                       tolerance_rad: float = 0.0) -> Violation | None:
+                       tolerance_rad: float = 0.0, flagged: Sequence[int] = ()) -> Violation | None:
     """Each arm joint within [lower + margin, upper - margin] of the description's limits.
 
     A joint already outside that band (the Piper powers on resting ON joint2's and joint3's limits, and
     its encoders may read a hair past them) may still move when it goes back towards the inside: a
     joint outside the band passes if `previous_q` was at least as far outside and it stays within the
     hard limits widened by `tolerance_rad`. Holding still there passes too; moving outwards does not.
+    Joints in `flagged` (indices the firmware reports at an angle limit, whatever our limits say) obey
+    the same rule towards the middle of their range: they may hold or move back in, never outwards.
     """
     q = _arm(arm_q)
     before = None if previous_q is None else _arm(previous_q)
     breaches = []
     for i, (limits, value) in enumerate(zip(description.arm, q, strict=True)):
+        if i in flagged and before is not None:
+            middle = (limits.lower + limits.upper) / 2
+            if abs(value - middle) > abs(before[i] - middle) + _ROUNDING:
+                breaches.append(f"{limits.name} moves outwards ({before[i]:.4f} -> {value:.4f} rad) while the "
+                                "firmware flags it at an angle limit")
+                continue
         if limits.contains(value, margin_rad):
             continue
         if before is not None and _returning(limits, value, before[i], margin_rad, tolerance_rad):
@@ -367,8 +375,11 @@ class SafetyLayer:
         """False in dry run: everything is computed and published except the joint command."""
         return not self.config.dry_run
 
-    def check_command(self, previous_q2, previous_q, q, gripper: float, dt: float, tcp_position) -> list[Violation]:
+    def check_command(self, previous_q2, previous_q, q, gripper: float, dt: float, tcp_position,
+                      flagged: Sequence[int] = ()) -> list[Violation]:
         """Every rule the command (q, gripper) breaks; an empty list means it is safe to send.
+
+        `flagged`: arm joints the firmware reports at an angle limit (see check_joint_limits).
 
         previous_q2 may be None (no history yet): the acceleration rule is then skipped. Non-finite
         inputs return only the `finite` violations: no other rule can judge NaN, and `finite`
@@ -387,7 +398,8 @@ class SafetyLayer:
             return not_finite
         config, description = self.config, self.description
         results = [
-            check_joint_limits(q, description, config.joint_margin_rad, previous_q, config.limit_tolerance_rad),
+            check_joint_limits(q, description, config.joint_margin_rad, previous_q, config.limit_tolerance_rad,
+                               flagged),
             check_gripper(float(gripper), description),
             check_velocity(previous_q, q, dt, description, config.velocity_scale),
             None if previous_q2 is None else check_acceleration(previous_q2, previous_q, q, dt),

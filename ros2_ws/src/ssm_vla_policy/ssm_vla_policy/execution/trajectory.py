@@ -39,6 +39,10 @@ GRIPPER_MAX_JERK = 5.0  # m/s^3
 
 # Times closer than this count as equal: float round-off of chunk stamps and n * dt sums.
 TIME_EPS_S = 1e-6
+# Waypoint times handed to Ruckig are rounded to this. They are differences of absolute stamps, whose
+# round-off depends on how large the stamps are: the same chunk 10.4 s or 10.6 s into a sim run
+# would otherwise be planned a few 1e-16 s apart, and contact turns that into a different episode.
+TIME_QUANTUM_S = 1e-6
 # Through-waypoint states are kept this far inside the limits so that Ruckig's own validation,
 # which compares with no tolerance, never refuses them over round-off.
 _INSIDE = 1.0 - 1e-6
@@ -618,7 +622,7 @@ class ChunkAggregator:
             positions = self._ensemble(times)
         else:
             positions = chunk.actions[keep]
-        return times - now_s, np.array(positions)
+        return np.round((times - now_s) / TIME_QUANTUM_S) * TIME_QUANTUM_S, np.array(positions)
 
     def expired(self, now_s: float) -> bool:
         """True when nothing is left to execute at now or later."""

@@ -1,30 +1,34 @@
 """executor: action chunks in, a safe 200 Hz joint command stream to the Piper driver out.
 
 All logic lives in ssm_vla_policy.execution (ROS-free, tested without a graph); this node wires it:
-joint_states_single and action_chunk in; joint_ctrl_single (the real driver's command topic; remap
-it to /joint_states for AgileX's stock launch), enable_flag, planned_trajectory and /diagnostics
-out; estop, release_estop and go_home services.
+joint_states_single, arm_status (the firmware's status, when the driver publishes it) and action_chunk
+in; joint_ctrl_single (the real driver's command topic; remap it to /joint_states for AgileX's stock
+launch), enable_flag, planned_trajectory and /diagnostics out; estop, release_estop and go_home services.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 from builtin_interfaces.msg import Duration
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ssm_vla.config import ConfigError, from_mapping
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
+from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.execution.chunks import Chunk
 from ssm_vla_policy.execution.control_loop import ControlLoop
 from ssm_vla_policy.execution.executor_core import ExecutorConfig, ExecutorCore, State
+from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
 from ssm_vla_policy.execution.safety import SafetyConfig
 from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
 from ssm_vla_policy.node_runtime import (
@@ -41,6 +45,7 @@ from ssm_vla_policy.node_runtime import (
 
 DESCRIPTION = "Piper trajectory executor: action chunks in, jerk-limited, safety-checked joint commands out."
 SPEED_PERCENT = 100.0  # the driver's MOVE J speed; targets are streamed densely, so full speed
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class ExecutorNode(Node):
@@ -74,7 +79,14 @@ class ExecutorNode(Node):
                 "dry_run": declare(self, "dry_run", safety_defaults.dry_run,
                                    "Compute and publish everything except the joint command."),
             }, where="executor parameters")
+            command_rate_hz = declare(self, "command_rate_hz", 1.0 / CONTROL_PERIOD_S,
+                                      "Joint commands per second (timer trigger): the driver's 200 Hz, or what a "
+                                      "slower driver takes (AgileX's at INFO log level passes ~110 Hz).",
+                                      read_only=True)
+            if not command_rate_hz > 0:
+                raise NodeConfigError(f"command_rate_hz must be > 0, got {command_rate_hz}")
             config = ExecutorConfig(
+                command_period_s=1.0 / command_rate_hz,
                 aggregation=declare(self, "aggregation", defaults.aggregation,
                                     "Chunk aggregation: replace, temporal_ensemble or first_k."),
                 first_k=declare(self, "first_k", defaults.first_k, "first_k: rows executed before replanning."),
@@ -96,6 +108,9 @@ class ExecutorNode(Node):
                            "CAP_SYS_NICE or an rtprio limit; refused, the thread runs at normal priority.")
         if self._trigger not in ("joint_state", "timer"):
             raise NodeConfigError(f"cycle_trigger must be 'joint_state' or 'timer', got {self._trigger!r}")
+        if self._trigger == "joint_state" and abs(command_rate_hz * CONTROL_PERIOD_S - 1.0) > 1e-9:
+            raise NodeConfigError(f"command_rate_hz {command_rate_hz:g} needs cycle_trigger timer: with joint_state "
+                                  f"every driver state ({1.0 / CONTROL_PERIOD_S:g} Hz) runs a cycle")
         self._chunk_delay_s = declare(
             self, "lockstep_chunk_delay_s", -1.0,
             "Lock-step sim only (cycle_trigger joint_state): a chunk takes effect at the first cycle at least this "
@@ -103,14 +118,23 @@ class ExecutorNode(Node):
         if self._chunk_delay_s >= 0 and self._trigger != "joint_state":
             raise NodeConfigError("lockstep_chunk_delay_s needs cycle_trigger joint_state (cycles on sim ticks)")
         self._pending_chunks: list[tuple[ActionChunk, Chunk]] = []
+        self._last_state_stamp: tuple[int, int] | None = None  # (sec, nanosec) of the newest joint state
+        self._last_command: JointState | None = None
         self._auto_enable = declare(self, "auto_enable", False,
                                     "Enable the driver once, when its joint states arrive and it listens on "
                                     f"{DRIVER.enable} (sim; on a real arm, enable it by hand).")
         self._command_pub = self.create_publisher(JointState, DRIVER.joint_command, 10)
-        self._enable_pub = self.create_publisher(Bool, DRIVER.enable, 10)
+        # Latched (transient local): the one enable is sent when the driver listens, and a tool that joins
+        # later (a recorder, a test) still learns that it was; the driver's volatile subscription is compatible.
+        self._enable_pub = self.create_publisher(Bool, DRIVER.enable, LATCHED)
         self._plan_pub = self.create_publisher(JointTrajectory, "planned_trajectory", 10)
+        # One per chunk received, stamped with it: a lock-step sim waits for it before the chunk is due.
+        self._receipt_pub = self.create_publisher(Header, STACK.chunk_receipts, 10)
         self.create_subscription(JointState, DRIVER.joint_states, self._on_state, 10)
         self.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, 10)
+        self.create_subscription(PiperStatusMsg, DRIVER.arm_status, self._on_arm_status, 10)
+        self._arm_status: ArmStatus | None = None
+        self._arm_status_at: float | None = None  # monotonic time of the newest arm_status
         self.create_service(Trigger, "estop", self._on_estop)
         self.create_service(Trigger, "release_estop", self._on_release)
         self.create_service(Trigger, "go_home", self._on_home)
@@ -119,7 +143,7 @@ class ExecutorNode(Node):
         self._loop = None
         if self._trigger == "timer":
             try:
-                self._loop = ControlLoop(CONTROL_PERIOD_S, self._timed_cycle, priority)
+                self._loop = ControlLoop(config.command_period_s, self._timed_cycle, priority)
             except ValueError as exc:
                 raise NodeConfigError(f"realtime_priority: {exc}") from None
         else:  # no state, no cycle: nothing is computed from a stale state; the watchdog still reports
@@ -159,6 +183,15 @@ class ExecutorNode(Node):
             return
         # Cycles triggered by states run on the driver's clock: its stamp is the time they describe.
         now = to_seconds(msg.header.stamp) if self._trigger == "joint_state" and msg.header.stamp.sec else self._now()
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if self._trigger == "joint_state" and stamp == self._last_state_stamp and msg.header.stamp.sec:
+            # The same tick again (a lock-step sim re-sends it while it waits): a second cycle would step the
+            # trajectory with no time passed. Answer it with the same command, in case that one was lost.
+            last = self._last_command
+            if last is not None and (last.header.stamp.sec, last.header.stamp.nanosec) == stamp:
+                self._command_pub.publish(last)
+            return
+        self._last_state_stamp = stamp
         with self._core_lock:
             self._core.on_joint_state(now, positions)
         if self._pending_chunks:
@@ -170,6 +203,25 @@ class ExecutorNode(Node):
                 self._apply_chunk(msg_chunk, chunk, now)
         if self._trigger == "joint_state":
             self._cycle(now, msg.header.stamp)
+
+    def _on_arm_status(self, msg: PiperStatusMsg) -> None:
+        status = ArmStatus(
+            ctrl_mode=msg.ctrl_mode, arm_status=msg.arm_status, mode_feedback=msg.mode_feedback,
+            teach_status=msg.teach_status, motion_status=msg.motion_status, trajectory_num=msg.trajectory_num,
+            err_code=msg.err_code,
+            angle_limit=tuple(bool(getattr(msg, f"joint_{i}_angle_limit")) for i in range(1, 7)),
+            communication_error=tuple(bool(getattr(msg, f"communication_status_joint_{i}")) for i in range(1, 7)))
+        with self._core_lock:
+            before = self._core.firmware
+            verdict = self._core.on_arm_status(status)
+        self._arm_status, self._arm_status_at = status, time.monotonic()
+        if (verdict.severity, verdict.reason) != (before.severity, before.reason):  # transitions, not every message
+            if verdict.severity is Severity.ESTOP:
+                self.get_logger().error(f"firmware error, e-stop latched: {verdict.reason}")
+            elif verdict.severity is Severity.HOLD:
+                self.get_logger().warn(f"firmware: {verdict.reason}: holding")
+            else:
+                self.get_logger().info(f"firmware status: {verdict.reason or 'normal'}")
 
     def _timed_cycle(self) -> None:
         if not self.context.ok():  # shutting down (SIGINT/SIGTERM): the node is going, and so is the loop
@@ -196,8 +248,9 @@ class ExecutorNode(Node):
                       to_seconds(msg.control_period), np.asarray(msg.actions, dtype=float))
         if self._chunk_delay_s >= 0:  # lock-step: the state callback applies it at its tick
             self._pending_chunks.append((msg, chunk))
-            return
-        self._apply_chunk(msg, chunk, self._now())
+        else:
+            self._apply_chunk(msg, chunk, self._now())
+        self._receipt_pub.publish(Header(stamp=msg.header.stamp))
 
     def _apply_chunk(self, msg: ActionChunk, chunk: Chunk, now: float) -> None:
         with self._core_lock:
@@ -229,6 +282,7 @@ class ExecutorNode(Node):
                              velocity=[0.0] * 6 + [SPEED_PERCENT])
         command.header.stamp = stamp  # lock-step sims wait for a command stamped with their tick
         self._command_pub.publish(command)
+        self._last_command = command
 
     def _log_transition(self, result) -> None:
         if result.state == self._logged_state:  # log transitions, not every cycle
@@ -254,6 +308,8 @@ class ExecutorNode(Node):
     def _on_home(self, request, response):
         if self._core.safety.estop.active:
             response.success, response.message = False, "e-stop active: release it first"
+        elif self._core.firmware.severity is Severity.HOLD:
+            response.success, response.message = False, f"firmware: {self._core.firmware.reason}"
         elif self._core.measured() is None:
             response.success, response.message = False, "no joint state yet"
         else:
@@ -277,12 +333,23 @@ class ExecutorNode(Node):
                               counters.last_rejection or "no chunk rejected", {
                                   "accepted": counters.chunks_accepted, "rejected": counters.chunks_rejected}),
             *self._loop_status(),
+            self._firmware_status(),
             diagnostic_status(WARN if counters.by_rule else OK, "executor: safety",
                               "limits hit" if counters.by_rule else "no limit hit",
                               {"holds": counters.holds, "watchdog_trips": counters.watchdog_trips,
                                "late_chunk_holds": counters.late_chunk_holds,
                                **{f"rule_{k}": v for k, v in counters.by_rule.items()}}),
         ]
+
+    def _firmware_status(self):
+        status, verdict = self._arm_status, self._core.firmware
+        if status is None:
+            return diagnostic_status(OK, "executor: firmware", f"no {DRIVER.arm_status} heard (the sim or driver may "
+                                     "not publish it)", {})
+        level = {Severity.OK: WARN if verdict.reason else OK, Severity.HOLD: WARN, Severity.ESTOP: ERROR}
+        return diagnostic_status(level[verdict.severity], "executor: firmware", verdict.reason or "normal", {
+            "ctrl_mode": status.ctrl_mode, "arm_status": status.arm_status, "err_code": status.err_code,
+            "motion_status": status.motion_status, "age_s": f"{time.monotonic() - self._arm_status_at:.2f}"})
 
     def _loop_status(self):
         loop = self._loop

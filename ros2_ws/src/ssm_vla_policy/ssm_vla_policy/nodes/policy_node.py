@@ -9,7 +9,10 @@ it was computed from, so the executor applies `ee_delta@1` against the state of 
 Lock-step simulation: with `lockstep_latency_s` > 0 a finished chunk is held until the (sim) clock has
 reached its observation's stamp plus that latency, so an inference costs the same sim time on every
 machine. Every observation is acknowledged in PolicyStatus.observation_stamp once the node is done with
-it, chunk or not, which is what the bridge waits for on frames the policy passes over.
+it, chunk or not, which is what the bridge waits for on frames the policy passes over. The start of each
+sim episode and subtask is acknowledged too (PolicyStatus.episode_id, subtask): the bridge sends no
+further frame before, so no frame of the new subtask meets the old one's history or instruction; frames
+stamped before the start (still in flight when it came) are passed over.
 """
 
 from __future__ import annotations
@@ -112,7 +115,8 @@ class PolicyNode(Node):
                                     "replace it. Empty: the observations' own instruction.")
         self._from_episode = declare(self, "instruction_from_episode", False,
                                      "Sim evaluation: take each subtask's instruction from episode_status as the "
-                                     "bridge switches subtasks (the same sim tick on every run).", **ro)
+                                     "bridge switches subtasks (the same sim tick on every run); the instruction "
+                                     "topic and service are then ignored.", **ro)
         status_period = declare(self, "status_period_s", 1.0, "Seconds between periodic PolicyStatus messages.")
         self._max_observation_age_s = declare(
             self, "max_observation_age_s", 0.5, "Observations older than this (s) count as stale in diagnostics."
@@ -140,7 +144,9 @@ class PolicyNode(Node):
         self._history: deque = deque()
         self._paused = False
         self._episode_id: int | None = None
+        self._subtask: int | None = None
         self._episode_seed = self._episode_start_ns = 0
+        self._segment_start_ns = 0  # stamp at which the current sim episode's current subtask began
         self._last_stamp_ns: int | None = None
         self._chunks = self._dropped = self._errors = self._passed_over = 0
         self._last_error = ""
@@ -152,6 +158,7 @@ class PolicyNode(Node):
         self._spec = None
         self._policy_reset_pending = False  # the worker clears the policy's frame buffer before its next job
         self._acked = None  # stamp of the newest observation the node is done with
+        self._chunk_stamp = None  # stamp of the newest observation answered with a chunk
         self._schedule = ReplanSchedule(1)
         self._slot: NewestSlot[_Job] = NewestSlot()
 
@@ -239,6 +246,10 @@ class PolicyNode(Node):
             return
         stamp = stamp_ns(msg.header.stamp)
         with self._lock:
+            if stamp < self._segment_start_ns:  # taken before this subtask began: in flight across the switch
+                self._passed_over += 1
+                self._acknowledge(msg.header.stamp)
+                return
             if self._last_stamp_ns is not None and stamp < self._last_stamp_ns:
                 self._reset_locked("observations went back in time (a restarted sim or a looping bag)")
             self._last_stamp_ns = stamp
@@ -270,9 +281,18 @@ class PolicyNode(Node):
                 self._dropped += 1
 
     def _on_instruction_topic(self, msg: String) -> None:
+        if self._from_episode:
+            # Its arrival depends on the machine's load: acting on it would make a lock-step run unrepeatable.
+            self.get_logger().warn("instruction_from_episode: ignoring the instruction topic (the sim episode "
+                                   "says what to do)", throttle_duration_sec=10.0)
+            return
         self._set_instruction(msg.data)
 
     def _on_set_instruction(self, request: SetInstruction.Request, response: SetInstruction.Response):
+        if self._from_episode:
+            response.success = False
+            response.message = "instruction_from_episode is set: the sim episode says what to do"
+            return response
         self._set_instruction(request.instruction)
         response.success = True
         response.message = f"instruction set to {request.instruction!r}" if request.instruction else "instruction cleared"
@@ -289,15 +309,20 @@ class PolicyNode(Node):
     def _on_episode_status(self, msg: EpisodeStatus) -> None:
         said = msg.instruction.strip()
         with self._lock:
-            if self._episode_id is not None and msg.episode_id != self._episode_id:
+            new_episode = msg.episode_id != self._episode_id
+            if new_episode or msg.current_subtask != self._subtask:
+                self._segment_start_ns = stamp_ns(msg.header.stamp)
+            if self._episode_id is not None and new_episode:
                 self._reset_locked(f"sim episode {msg.episode_id} started")
             elif self._from_episode and said != self._instruction:
                 self._reset_locked(f"subtask {msg.current_subtask + 1}: {said!r}")
             if self._from_episode:
                 self._instruction = said
-            self._episode_id, self._episode_seed = msg.episode_id, int(msg.seed)
+            self._episode_id, self._subtask, self._episode_seed = msg.episode_id, msg.current_subtask, int(msg.seed)
             self._episode_start_ns = stamp_ns(msg.header.stamp) - round(msg.elapsed_s * 1e9)
-
+        # The acknowledgement a lock-step bridge waits for; also for a status it sends again while it waits
+        # (the timer runs on sim time, which stands still meanwhile).
+        self._publish_status()
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
         with self._lock:
             self._paused = bool(request.data)
@@ -427,6 +452,7 @@ class PolicyNode(Node):
         for publisher, message in messages:
             publisher.publish(message)
         self._chunks += 1
+        self._chunk_stamp = job.stamp
         if self._state != PolicyStatus.STATE_RUNNING or self._last_error:
             self._state, self._message, self._last_error = PolicyStatus.STATE_RUNNING, "publishing action chunks", ""
         self._acknowledge(job.stamp)
@@ -455,6 +481,10 @@ class PolicyNode(Node):
                            observation_age_s=float(self._observation_age_s), message=message)
         if self._acked is not None:
             msg.observation_stamp = self._acked
+        if self._chunk_stamp is not None:
+            msg.chunk_stamp = self._chunk_stamp
+        if self._episode_id is not None:
+            msg.episode_id, msg.subtask = int(self._episode_id), int(self._subtask)
         msg.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(msg)
 
