@@ -11,7 +11,9 @@ import pytest
 
 from conftest import VENV_BIN
 from node_executables import NODE_EXECUTABLES
-from ros_helpers import wait_for_node
+from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
+from rclpy.parameter import Parameter
+from ros_helpers import spin_until, wait_for_node
 
 pytestmark = pytest.mark.ros
 
@@ -64,3 +66,40 @@ def test_interfaces_import_in_a_fresh_interpreter_without_sourcing_anything(tmp_
         capture_output=True, text=True, timeout=60, env=env, cwd=tmp_path,
     )
     assert done.returncode == 0, done.stderr
+
+
+RUN_TIME_PARAMETERS = {
+    "use_sim_time",  # rclpy's own: its time source switches clocks when it changes
+    # the sim's fault injection, applied by its set-parameters callback
+    "fault_arm_status", "fault_err_code", "fault_ctrl_mode", "fault_angle_limit_joints", "fault_communication_joints",
+}
+
+
+def _call(node, client, request):
+    assert spin_until(node, client.service_is_ready, 30), client.srv_name
+    future = client.call_async(request)
+    assert spin_until(node, future.done, 10), client.srv_name
+    return future.result()
+
+
+@pytest.mark.parametrize("package,executable", NODE_EXECUTABLES)
+def test_every_parameter_is_read_only_unless_the_node_applies_it_at_run_time(package, executable, processes, ros_node):
+    # A node reads its parameters at start-up: one that took `ros2 param set` and went on as before would lie.
+    name = f"{executable}_params"
+    processes.start([ros2_run_path(package, executable), "--ros-args", "-r", f"__node:={name}"])
+    assert wait_for_node(ros_node, name, timeout_s=30)
+    names = _call(ros_node, ros_node.create_client(ListParameters, f"/{name}/list_parameters"),
+                  ListParameters.Request()).result.names
+    described = _call(ros_node, ros_node.create_client(DescribeParameters, f"/{name}/describe_parameters"),
+                      DescribeParameters.Request(names=list(names))).descriptors
+    writable = sorted(d.name for d in described if not d.read_only and d.name not in RUN_TIME_PARAMETERS)
+    assert writable == [], f"{executable}: writable but read once: {writable}"
+
+
+def test_setting_a_read_only_parameter_at_run_time_is_refused_with_the_reason(processes, ros_node):
+    processes.start([ros2_run_path("ssm_vla_policy", "executor"), "--ros-args", "-r", "__node:=executor_params_set"])
+    assert wait_for_node(ros_node, "executor_params_set", timeout_s=30)
+    client = ros_node.create_client(SetParameters, "/executor_params_set/set_parameters")
+    result = _call(ros_node, client, SetParameters.Request(
+        parameters=[Parameter("velocity_scale", value=0.2).to_parameter_msg()])).results[0]
+    assert not result.successful and "read-only" in result.reason

@@ -151,14 +151,17 @@ class SimBridgeNode(Node):
             raise NodeConfigError(f"start_pose must be one of {', '.join(START_POSES)}, got {self._start_pose!r}")
         fault_values = {
             "fault_arm_status": declare(self, "fault_arm_status", 0, "Tests: arm_status code to report (0 normal, "
-                                        "1 e-stop, 7 collision, ...: firmware_status.py); settable at run time."),
-            "fault_err_code": declare(self, "fault_err_code", 0, "Tests: err_code to report; settable at run time."),
+                                        "1 e-stop, 7 collision, ...: firmware_status.py); settable at run time.", read_only=False),
+            "fault_err_code": declare(self, "fault_err_code", 0, "Tests: err_code to report; settable at run time.",
+                                      read_only=False),
             "fault_ctrl_mode": declare(self, "fault_ctrl_mode", -1, "Tests: ctrl_mode to report (-1: the sim's own; "
-                                       "2 teach, 3 Ethernet, ...); settable at run time."),
+                                       "2 teach, 3 Ethernet, ...); settable at run time.", read_only=False),
             "fault_angle_limit_joints": declare(self, "fault_angle_limit_joints", "", "Tests: joints (1..6, "
-                                                "comma-separated) to flag at an angle limit; settable at run time."),
+                                                "comma-separated) to flag at an angle limit; settable at run time.",
+                                                read_only=False),
             "fault_communication_joints": declare(self, "fault_communication_joints", "", "Tests: joints (1..6, "
-                                                  "comma-separated) to flag with a communication error."),
+                                                  "comma-separated) to flag with a communication error; settable at run time.",
+                                                  read_only=False),
         }
         try:
             self._fault = fault_from_parameters(fault_values)

@@ -54,8 +54,13 @@ class NodeConfigError(ValueError):
     """A node cannot start with the parameters it was given (reported in one line, exit code 2)."""
 
 
-def declare(node: Node, name: str, default: Any, description: str, read_only: bool = False) -> Any:
-    """Declare one parameter with a description and return its value (after overrides)."""
+def declare(node: Node, name: str, default: Any, description: str, read_only: bool = True) -> Any:
+    """Declare one parameter with a description and return its value (after overrides).
+
+    Read-only unless the caller says otherwise: the nodes read their parameters once, at start-up, and a
+    parameter that accepted `ros2 param set` and went on doing the old thing would lie (a velocity scale
+    the arm ignores). A parameter declared with read_only=False must be applied by the node's own
+    set-parameters callback."""
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
     return node.declare_parameter(name, default, descriptor).value
 
