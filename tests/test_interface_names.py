@@ -9,6 +9,8 @@ def test_driver_interface_matches_the_real_piper_driver():
     assert DRIVER_JOINT_NAMES == ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6", "gripper")
     assert (DRIVER.joint_states, DRIVER.joint_command, DRIVER.end_pose, DRIVER.enable) == (
         "joint_states_single", "joint_ctrl_single", "end_pose", "enable_flag")
+    assert (DRIVER.arm_status, DRIVER.joint_states_feedback, DRIVER.joint_ctrl) == (
+        "arm_status", "joint_states_feedback", "joint_ctrl")
 
 
 def test_camera_topics_follow_the_image_pipeline_layout():

@@ -48,6 +48,10 @@ class StackTopics:
     observation: str = "observation"  # ssm_vla_msgs/Observation
     action_chunk: str = "action_chunk"  # ssm_vla_msgs/ActionChunk
     chunk_receipts: str = "chunk_receipts"  # std_msgs/Header, stamp = a chunk the executor received (lock-step sims)
+    planned_trajectory: str = "planned_trajectory"  # trajectory_msgs/JointTrajectory: the executor's joint targets
+    estop_service: str = "estop"  # std_srvs/srv/Trigger: latch the executor's e-stop
+    release_estop_service: str = "release_estop"  # std_srvs/srv/Trigger
+    go_home_service: str = "go_home"  # std_srvs/srv/Trigger: a slow move to the home posture
     latent_plan: str = "latent_plan"  # ssm_vla_msgs/LatentPlan
     policy_status: str = "policy_status"  # ssm_vla_msgs/PolicyStatus
     instruction: str = "instruction"  # std_msgs/String

@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 from geometry_msgs.msg import Pose, PoseStamped
 from piper_msgs.msg import PiperStatusMsg
 from rcl_interfaces.msg import SetParametersResult
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -60,6 +59,7 @@ from ssm_vla_policy.node_runtime import (
     WARN,
     DiagnosticsPublisher,
     NodeConfigError,
+    RCLError,
     declare,
     diagnostic_status,
     run_node,

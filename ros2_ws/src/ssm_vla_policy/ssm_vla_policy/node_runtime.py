@@ -13,9 +13,14 @@ from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
 from ssm_vla.interface import STACK
+
+# What a publish raises once SIGINT/SIGTERM has shut the context down. rclpy exports it nowhere public; this is
+# the name rclpy itself uses (not the private extension module).
+RCLError = rclpy_implementation.RCLError
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN

@@ -13,7 +13,6 @@ import time
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
@@ -37,6 +36,7 @@ from ssm_vla_policy.node_runtime import (
     WARN,
     DiagnosticsPublisher,
     NodeConfigError,
+    RCLError,
     declare,
     diagnostic_status,
     run_node,
@@ -127,7 +127,7 @@ class ExecutorNode(Node):
         # Latched (transient local): the one enable is sent when the driver listens, and a tool that joins
         # later (a recorder, a test) still learns that it was; the driver's volatile subscription is compatible.
         self._enable_pub = self.create_publisher(Bool, DRIVER.enable, LATCHED)
-        self._plan_pub = self.create_publisher(JointTrajectory, "planned_trajectory", 10)
+        self._plan_pub = self.create_publisher(JointTrajectory, STACK.planned_trajectory, 10)
         # One per chunk received, stamped with it: a lock-step sim waits for it before the chunk is due.
         self._receipt_pub = self.create_publisher(Header, STACK.chunk_receipts, 10)
         self.create_subscription(JointState, DRIVER.joint_states, self._on_state, 10)
@@ -135,9 +135,9 @@ class ExecutorNode(Node):
         self.create_subscription(PiperStatusMsg, DRIVER.arm_status, self._on_arm_status, 10)
         self._arm_status: ArmStatus | None = None
         self._arm_status_at: float | None = None  # monotonic time of the newest arm_status
-        self.create_service(Trigger, "estop", self._on_estop)
-        self.create_service(Trigger, "release_estop", self._on_release)
-        self.create_service(Trigger, "go_home", self._on_home)
+        self.create_service(Trigger, STACK.estop_service, self._on_estop)
+        self.create_service(Trigger, STACK.release_estop_service, self._on_release)
+        self.create_service(Trigger, STACK.go_home_service, self._on_home)
         # The control thread and the executor's callbacks both reach into the core.
         self._core_lock = threading.Lock()
         self._loop = None
