@@ -13,12 +13,11 @@ from ssm_vla.robot.description import (
     HOME_ARM_POSITIONS,
     load_description,
 )
+from ssm_vla_policy.execution.aggregation import AGGREGATION_MODES, ChunkAggregator
 from ssm_vla_policy.execution.trajectory import (
-    AGGREGATION_MODES,
     CONTROL_PERIOD_S,
     DOFS,
     GRIPPER_MAX_VELOCITY,
-    ChunkAggregator,
     MotionLimits,
     StreamingTrajectory,
     TrajectoryError,

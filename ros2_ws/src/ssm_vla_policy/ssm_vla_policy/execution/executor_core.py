@@ -17,6 +17,7 @@ import numpy as np
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, RobotDescription, load_description
 from ssm_vla.robot.kinematics import PiperKinematics
 
+from ssm_vla_policy.execution.aggregation import ChunkAggregator
 from ssm_vla_policy.execution.chunks import Chunk, ChunkRejected, PlannedChunk, check_timing, plan_chunk
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity, Verdict, assess
 from ssm_vla_policy.execution.safety import (
@@ -29,7 +30,6 @@ from ssm_vla_policy.execution.safety import (
 )
 from ssm_vla_policy.execution.trajectory import (
     CONTROL_PERIOD_S,
-    ChunkAggregator,
     MotionLimits,
     StreamingTrajectory,
     TrajectoryError,
