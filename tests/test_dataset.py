@@ -248,3 +248,30 @@ def test_a_bag_whose_recorder_was_killed_gives_the_episode_up_to_its_last_flush(
     entry = Dataset(tmp_path / "ds").episodes[0]
     assert report.episodes == 1 and entry["bag_state"] == "interrupted"
     assert 10 < entry["length"] < 60
+
+
+def test_a_build_with_no_usable_bag_says_why_in_one_line_and_leaves_nothing(tmp_path):
+    garbage = tmp_path / "bags" / "ep0"
+    garbage.mkdir(parents=True)
+    (garbage / "ep0_0.mcap").write_bytes(bytes(range(256)) * 20)
+    with pytest.raises(DatasetError) as refused:
+        build_dataset(find_bags(tmp_path / "bags"), tmp_path / "ds", progress=False)
+    message = str(refused.value)
+    assert "\n" not in message and str(garbage) in message and "nothing written" in message
+    assert not (tmp_path / "ds").exists()
+
+
+def test_an_interrupted_build_takes_back_the_episodes_it_wrote(bags, tmp_path, monkeypatch):
+    import ssm_vla.data.dataset as dataset_module
+
+    real = dataset_module.split_episodes
+
+    def interrupted(*args, **kwargs):  # after every episode file was written, before the index
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(dataset_module, "split_episodes", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        build_dataset(find_bags(bags), tmp_path / "ds", progress=False)
+    assert not (tmp_path / "ds").exists()
+    monkeypatch.setattr(dataset_module, "split_episodes", real)
+    assert build_dataset(find_bags(bags), tmp_path / "ds", progress=False).episodes > 0  # the retry just works

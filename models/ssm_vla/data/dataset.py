@@ -79,12 +79,29 @@ def find_bags(root: str | Path) -> list[Path]:
 
 def build_dataset(bag_paths: list[Path], out: str | Path, config: DatasetConfig | None = None,
                   progress: bool = True) -> BuildReport:
-    """Convert bags into a dataset at `out`. Bad bags are refused with the reason; good ones are kept."""
-    config = config or DatasetConfig()
+    """Convert bags into a dataset at `out`. Bad bags are refused with the reason; good ones are kept.
+
+    A build that fails (no usable bag, an error, an interruption) leaves nothing behind: the episode files
+    it wrote and the directories it made are removed, so the same command can simply be run again."""
     out = Path(out)
     if (out / INDEX).exists():
         raise DatasetError(f"{out}: already holds a dataset ({INDEX}); choose another directory")
+    made = [p for p in (out, out / "episodes") if not p.exists()]  # what a failed build must take back
     (out / "episodes").mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    try:
+        return _build(bag_paths, out, config or DatasetConfig(), progress, written)
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        for directory in reversed(made):
+            if directory.exists() and not any(directory.iterdir()):
+                directory.rmdir()
+        raise
+
+
+def _build(bag_paths: list[Path], out: Path, config: DatasetConfig, progress: bool,
+           written: list[Path]) -> BuildReport:
     refused: list[str] = []
     entries: list[dict[str, Any]] = []
     numeric: list[tuple[np.ndarray, np.ndarray]] = []  # (actions, proprio) per episode, for the statistics
@@ -111,6 +128,7 @@ def build_dataset(bag_paths: list[Path], out: str | Path, config: DatasetConfig 
             continue
         index = len(entries)
         file = f"episodes/episode_{index:05d}.safetensors"
+        written.append(out / file)
         save_file(_tensors(arrays), str(out / file))
         meta = arrays.metadata
         entries.append({
@@ -122,7 +140,9 @@ def build_dataset(bag_paths: list[Path], out: str | Path, config: DatasetConfig 
         numeric.append((arrays.actions, arrays.proprio))
         camera_info = camera_info or arrays.camera_info
     if not entries:
-        raise DatasetError(f"{out}: no usable episode among {len(bag_paths)} bag(s):\n  " + "\n  ".join(refused))
+        # One line (the CLI shows the first): each refused bag's reason, the first few in full.
+        shown = "; ".join(refused[:3]) + (f"; and {len(refused) - 3} more" if len(refused) > 3 else "")
+        raise DatasetError(f"{out}: no usable episode among {len(bag_paths)} bag(s), nothing written: {shown}")
     splits = split_episodes(len(entries), config.val_fraction, config.split_seed)
     for entry, split in zip(entries, splits):
         entry["split"] = split
