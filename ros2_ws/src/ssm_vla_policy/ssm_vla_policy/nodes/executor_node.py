@@ -81,8 +81,7 @@ class ExecutorNode(Node):
             }, where="executor parameters")
             command_rate_hz = declare(self, "command_rate_hz", 1.0 / CONTROL_PERIOD_S,
                                       "Joint commands per second (timer trigger): the driver's 200 Hz, or what a "
-                                      "slower driver takes (AgileX's at INFO log level passes ~110 Hz).",
-                                      read_only=True)
+                                      "slower driver takes (AgileX's at INFO log level passes ~110 Hz).")
             if not command_rate_hz > 0:
                 raise NodeConfigError(f"command_rate_hz must be > 0, got {command_rate_hz}")
             config = ExecutorConfig(

@@ -87,36 +87,34 @@ def _device(text: str) -> str:
 class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy")
-        ro = {"read_only": True}
         self._checkpoint = declare(self, "checkpoint", "", "SSM-VLA run or checkpoint directory, or the name of a "
-                                   "bundled policy (models/pretrained); empty: no model, no actions.", **ro)
-        self._device = declare(self, "device", "cpu", "Torch device for inference: cpu, cuda or cuda:N.", **ro)
+                                   "bundled policy (models/pretrained); empty: no model, no actions.")
+        self._device = declare(self, "device", "cpu", "Torch device for inference: cpu, cuda or cuda:N.")
         replan_every = declare(self, "replan_every", 0, "Observations (control steps) between inferences; 0: half "
-                               "the checkpoint's chunk horizon.", **ro)
+                               "the checkpoint's chunk horizon.")
         self._publish_visual_cot = declare(self, "publish_visual_cot", False,
-                                           "Also publish VisualCoT's predicted next frame (rgb8 and 32FC1).", **ro)
-        threads = declare(self, "threads", 0, "Torch CPU threads for inference; 0: torch's default.", **ro)
-        compile_head = declare(self, "compile", False, "Run the flow head under torch.compile (slow first call).",
-                               **ro)
+                                           "Also publish VisualCoT's predicted next frame (rgb8 and 32FC1).")
+        threads = declare(self, "threads", 0, "Torch CPU threads for inference; 0: torch's default.")
+        compile_head = declare(self, "compile", False, "Run the flow head under torch.compile (slow first call).")
         expected_size = declare(self, "camera_size", INGEST_DEFAULTS.output_width,
                                 "Side of the square frames camera_ingest publishes (px); the checkpoint must have "
-                                "been trained on it. 0: not checked.", **ro)
+                                "been trained on it. 0: not checked.")
         observation_period = declare(self, "observation_period_s", 1.0 / INGEST_DEFAULTS.rate_hz,
                                      "Seconds between Observations (camera_ingest's rate); the checkpoint's history "
-                                     "and chunk rows must be this far apart. 0: not checked.", **ro)
+                                     "and chunk rows must be this far apart. 0: not checked.")
         self._flow_noise = declare(self, "flow_noise", "zero",
                                    "Start of the flow head's Euler integration: 'zero' (deterministic; chosen on "
                                    "variant B, docs/EVALUATION.md) or 'sampled' (Gaussian, seeded by the sim episode "
-                                   "and time).", **ro)
+                                   "and time).")
         self._latency_s = declare(self, "lockstep_latency_s", 0.0,
                                   "Lock-step sim only: sim seconds an inference takes; a chunk is published once the "
-                                  "clock reaches its observation's stamp plus this. 0: as soon as it is ready.", **ro)
+                                  "clock reaches its observation's stamp plus this. 0: as soon as it is ready.")
         self._instruction = declare(self, "instruction", "", "Instruction to start with; the service and topic "
                                     "replace it. Empty: the observations' own instruction.")
         self._from_episode = declare(self, "instruction_from_episode", False,
                                      "Sim evaluation: take each subtask's instruction from episode_status as the "
                                      "bridge switches subtasks (the same sim tick on every run); the instruction "
-                                     "topic and service are then ignored.", **ro)
+                                     "topic and service are then ignored.")
         status_period = declare(self, "status_period_s", 1.0, "Seconds between periodic PolicyStatus messages.")
         self._max_observation_age_s = declare(
             self, "max_observation_age_s", 0.5, "Observations older than this (s) count as stale in diagnostics."
@@ -124,10 +122,10 @@ class PolicyNode(Node):
         box = WorkspaceBox()  # the executor's defaults: give both nodes the same values when changing them
         try:
             self._workspace = WorkspaceBox(
-                x=tuple(declare(self, "workspace_x", list(box.x), "TCP x range (m, base_link) chunks are kept in.", **ro)),
-                y=tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link) chunks are kept in.", **ro)),
-                z_min=declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m) chunks are kept above.", **ro),
-                z_max=declare(self, "workspace_z_max", box.z_max, "Highest TCP z (m) chunks are kept below.", **ro))
+                x=tuple(declare(self, "workspace_x", list(box.x), "TCP x range (m, base_link) chunks are kept in.")),
+                y=tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link) chunks are kept in.")),
+                z_min=declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m) chunks are kept above."),
+                z_max=declare(self, "workspace_z_max", box.z_max, "Highest TCP z (m) chunks are kept below."))
         except ConfigError as exc:
             raise NodeConfigError(str(exc)) from None
         self._kinematics = PiperKinematics()
