@@ -11,7 +11,7 @@ import pytest
 
 from conftest import VENV_BIN
 from node_executables import NODE_EXECUTABLES
-from rcl_interfaces.srv import DescribeParameters, ListParameters, SetParameters
+from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 from rclpy.parameter import Parameter
 from ros_helpers import spin_until, wait_for_node
 
@@ -103,3 +103,38 @@ def test_setting_a_read_only_parameter_at_run_time_is_refused_with_the_reason(pr
     result = _call(ros_node, client, SetParameters.Request(
         parameters=[Parameter("velocity_scale", value=0.2).to_parameter_msg()])).results[0]
     assert not result.successful and "read-only" in result.reason
+
+
+def test_a_bounded_parameter_shows_its_range_to_ros2_param_describe(processes, ros_node):
+    processes.start([ros2_run_path("ssm_vla_policy", "executor"), "--ros-args", "-r", "__node:=executor_ranges"])
+    assert wait_for_node(ros_node, "executor_ranges", timeout_s=30)
+    descriptor, = _call(ros_node, ros_node.create_client(DescribeParameters, "/executor_ranges/describe_parameters"),
+                        DescribeParameters.Request(names=["velocity_scale"])).descriptors
+    span, = descriptor.floating_point_range
+    assert (span.from_value, span.to_value) == (0.01, 1.0)
+
+
+@pytest.mark.parametrize("override,message", [
+    ("velocity_scale:=1.5", "parameter velocity_scale must be in [0.01, 1]"),
+    ("velocity_scale:=1", "parameter velocity_scale takes a float (e.g. 1.0)"),
+    ("frame_buffer:=0", "parameter frame_buffer must be in [1, 10000]"),
+])
+def test_a_value_ros_refuses_at_start_up_is_one_line_and_exit_2(override, message):
+    executable = "camera_ingest" if override.startswith("frame_buffer") else "executor"
+    done = subprocess.run([ros2_run_path("ssm_vla_policy", executable), "--ros-args", "-p", override],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    assert message in done.stderr and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+def test_a_run_time_parameter_out_of_its_range_is_refused_and_changes_nothing(processes, ros_node):
+    processes.start([ros2_run_path("piper_sim_bridge", "sim_bridge"), "--ros-args", "-r", "__node:=bridge_ranges"])
+    assert wait_for_node(ros_node, "bridge_ranges", timeout_s=30)
+    result, = _call(ros_node, ros_node.create_client(SetParameters, "/bridge_ranges/set_parameters"),
+                    SetParameters.Request(parameters=[Parameter("fault_arm_status", value=300).to_parameter_msg()])
+                    ).results
+    assert not result.successful and "out of range" in result.reason
+    value, = _call(ros_node, ros_node.create_client(GetParameters, "/bridge_ranges/get_parameters"),
+                   GetParameters.Request(names=["fault_arm_status"])).values
+    assert value.integer_value == 0

@@ -27,7 +27,7 @@ def test_zero_output_size_keeps_the_camera_size():
     ({"source": "opencv", "opencv_devices": ("0",)}, "one device per camera"),
     ({"output_width": 0}, "both be positive, or both 0"),
     ({"slop_s": 0.6}, "must be smaller than max_age_s"),
-    ({"rate_hz": 0.0}, "rate_hz must be positive"),
+    ({"rate_hz": 0.0}, r"rate_hz must be in \[0.1, 1000\]"),
 ])
 def test_bad_settings_name_the_setting(fields, message):
     with pytest.raises(ValueError, match=message):

@@ -275,10 +275,10 @@ def test_an_empty_mapping_gives_the_documented_defaults():
 
 
 def test_a_mapping_sets_the_nested_workspace_and_dry_run():
-    mapping = {"workspace": {"x": [0.1, 0.4], "z_max": 0.3}, "dry_run": True, "max_step_rad": 1}
+    mapping = {"workspace": {"x": [0.1, 0.4], "z_max": 0.3}, "dry_run": True, "chunk_timeout_s": 2}
     config = SafetyConfig.from_mapping(mapping)
     assert config.workspace == WorkspaceBox(x=(0.1, 0.4), z_max=0.3)
-    assert config.dry_run and config.max_step_rad == 1.0
+    assert config.dry_run and config.chunk_timeout_s == 2.0
 
 
 def test_an_unknown_key_in_the_safety_mapping_names_the_key():
@@ -292,7 +292,7 @@ def test_an_unknown_key_in_the_workspace_names_where_it_is():
 
 
 def test_a_velocity_scale_above_one_is_refused():
-    with pytest.raises(ConfigError, match=r"velocity_scale must be in \(0, 1\], got 1.5"):
+    with pytest.raises(ConfigError, match=r"velocity_scale must be in \[0.01, 1\], got 1.5"):
         SafetyConfig.from_mapping({"velocity_scale": 1.5})
 
 

@@ -39,6 +39,28 @@ def from_mapping(cls: type[T], data: typing.Mapping[str, Any], where: str = "con
         raise ConfigError(f"{where}: {exc}") from None
 
 
+def bounded(default: float, low: float, high: float) -> Any:
+    """A dataclass field holding a number that must lie in [low, high] (check with `check_bounds`). The bounds
+    live in the field's metadata, so a ROS node declares the same range (`field_bounds`) that the config
+    enforces."""
+    return dataclasses.field(default=default, metadata={"bounds": (low, high)})
+
+
+def field_bounds(cls: type, name: str) -> tuple[float, float] | None:
+    """The [low, high] a `bounded` field of dataclass `cls` allows, or None for a field without bounds."""
+    return next(f.metadata.get("bounds") for f in dataclasses.fields(cls) if f.name == name)
+
+
+def check_bounds(obj: Any, where: str) -> None:
+    """Raise ConfigError naming the first `bounded` field of `obj` outside its range (NaN is outside)."""
+    for f in dataclasses.fields(obj):
+        if "bounds" in f.metadata:
+            low, high = f.metadata["bounds"]
+            value = getattr(obj, f.name)
+            if not low <= value <= high:
+                raise ConfigError(f"{where} {f.name} must be in [{low:g}, {high:g}], got {value}")
+
+
 def load_yaml(cls: type[T], path: str | Path) -> T:
     """Load dataclass `cls` from a YAML file."""
     path = Path(path)

@@ -131,18 +131,19 @@ class SimBridgeNode(Node):
                                 "action_chunk (every camera frame), chunk_receipt (with action_chunk: a frame answered "
                                 "with a chunk waits until the executor has it), episode (the policy's acknowledgement "
                                 "of each episode and subtask start). Empty: free-running."))
-        self._wait_warn_s = declare(self, "lockstep_warn_after_s", 5.0, "Warn when a lock-step wait exceeds this (wall s).")
+        self._wait_warn_s = declare(self, "lockstep_warn_after_s", 5.0, "Warn when a lock-step wait exceeds this (wall s).",
+                                   bounds=(0.1, 3600.0))
         self._answer_latency_s = declare(
             self, "lockstep_policy_latency_s", 0.0,
             "Sim time a policy answer takes in lock-step: a frame's action chunk is awaited before sim time passes "
             "frame time + this (0: before leaving the frame's tick). Less than one camera period.")
         camera_names = declare(self, "cameras", [c.name for c in DEFAULT_CAMERAS], "Cameras to render and publish.")
-        width = declare(self, "camera_width", 128, "Camera image width in pixels.")
-        height = declare(self, "camera_height", 128, "Camera image height in pixels.")
+        width = declare(self, "camera_width", 128, "Camera image width in pixels.", bounds=(8, 2048))
+        height = declare(self, "camera_height", 128, "Camera image height in pixels.", bounds=(8, 2048))
         camera_hz = declare(self, "camera_rate_hz", 10.0, "Camera frame rate in sim time (divides 200 Hz).")
         tasks = _csv(declare(self, "episode_tasks", "put_ball_in_box",
                              "Comma-separated task chain of the first episode (empty: a random 5-task chain)."))
-        seed = declare(self, "episode_seed", 0, "Seed of the first episode.")
+        seed = declare(self, "episode_seed", 0, "Seed of the first episode.", bounds=(0, 2**31 - 1))
         self._enabled = declare(self, "start_enabled", False, "Start with the arm enabled (the real one starts disabled).")
         self._start_pose = declare(self, "start_pose", "home",
                                    "Arm pose every episode starts in: 'home' (as the demonstrations) or 'rest' (the "
@@ -151,11 +152,13 @@ class SimBridgeNode(Node):
             raise NodeConfigError(f"start_pose must be one of {', '.join(START_POSES)}, got {self._start_pose!r}")
         fault_values = {
             "fault_arm_status": declare(self, "fault_arm_status", 0, "Tests: arm_status code to report (0 normal, "
-                                        "1 e-stop, 7 collision, ...: firmware_status.py); settable at run time.", read_only=False),
+                                        "1 e-stop, 7 collision, ...: firmware_status.py); settable at run time.",
+                                        read_only=False, bounds=(0, 255)),
             "fault_err_code": declare(self, "fault_err_code", 0, "Tests: err_code to report; settable at run time.",
-                                      read_only=False),
+                                      read_only=False, bounds=(0, 65535)),
             "fault_ctrl_mode": declare(self, "fault_ctrl_mode", -1, "Tests: ctrl_mode to report (-1: the sim's own; "
-                                       "2 teach, 3 Ethernet, ...); settable at run time.", read_only=False),
+                                       "2 teach, 3 Ethernet, ...); settable at run time.",
+                                       read_only=False, bounds=(-1, 255)),
             "fault_angle_limit_joints": declare(self, "fault_angle_limit_joints", "", "Tests: joints (1..6, "
                                                 "comma-separated) to flag at an angle limit; settable at run time.",
                                                 read_only=False),

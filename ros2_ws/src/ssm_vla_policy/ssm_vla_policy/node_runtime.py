@@ -11,11 +11,13 @@ from typing import Any
 import rclpy
 from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
+from ssm_vla.config import field_bounds
 from ssm_vla.interface import STACK
 
 # What a publish raises once SIGINT/SIGTERM has shut the context down. rclpy exports it nowhere public; this is
@@ -59,15 +61,42 @@ class NodeConfigError(ValueError):
     """A node cannot start with the parameters it was given (reported in one line, exit code 2)."""
 
 
-def declare(node: Node, name: str, default: Any, description: str, read_only: bool = True) -> Any:
+def declare(node: Node, name: str, default: Any, description: str, read_only: bool = True,
+            bounds: tuple[float, float] | None = None) -> Any:
     """Declare one parameter with a description and return its value (after overrides).
 
     Read-only unless the caller says otherwise: the nodes read their parameters once, at start-up, and a
     parameter that accepted `ros2 param set` and went on doing the old thing would lie (a velocity scale
     the arm ignores). A parameter declared with read_only=False must be applied by the node's own
-    set-parameters callback."""
+    set-parameters callback.
+
+    `bounds` (inclusive) becomes the descriptor's integer or floating-point range, so `ros2 param describe`
+    shows it and ROS itself refuses a value outside it. A refused value (out of range, or of the wrong
+    type) is a NodeConfigError naming the parameter: one line and exit code 2."""
     descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    return node.declare_parameter(name, default, descriptor).value
+    if bounds is not None:
+        low, high = bounds
+        if isinstance(default, bool) or not isinstance(default, (int, float)) or not low <= default <= high:
+            raise TypeError(f"{name}: bounds {bounds} need a number default inside them, got {default!r}")
+        if isinstance(default, int):
+            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+        else:
+            descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high))]
+        descriptor.additional_constraints = f"in [{low:g}, {high:g}]"
+    try:
+        return node.declare_parameter(name, default, descriptor).value
+    except InvalidParameterValueException as exc:
+        limits = f" must be in [{bounds[0]:g}, {bounds[1]:g}]" if bounds is not None else ""
+        raise NodeConfigError(f"parameter {name}{limits}: {exc.args[0]}") from None
+    except InvalidParameterTypeException as exc:
+        raise NodeConfigError(f"parameter {name} takes a {type(default).__name__} (e.g. {default!r}): "
+                              f"{exc.args[0]}") from None
+
+
+def declare_field(node: Node, defaults: Any, name: str, description: str, read_only: bool = True) -> Any:
+    """Declare the parameter that sets field `name` of a config dataclass: its default is that field of the
+    instance `defaults`, its range the field's `bounded` bounds (one place for both)."""
+    return declare(node, name, getattr(defaults, name), description, read_only, field_bounds(type(defaults), name))
 
 
 def diagnostic_status(

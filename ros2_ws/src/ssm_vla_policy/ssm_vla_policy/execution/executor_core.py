@@ -14,6 +14,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from ssm_vla.config import bounded, check_bounds
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, RobotDescription, load_description
 from ssm_vla.robot.kinematics import PiperKinematics
 
@@ -52,9 +53,9 @@ class State(enum.Enum):
 @dataclass(frozen=True)
 class ExecutorConfig:
     aggregation: str = "replace"  # replace | temporal_ensemble | first_k
-    first_k: int = 5
-    ensemble_decay: float = 0.01
-    max_chunk_age_s: float = 1.0  # a chunk older than this on arrival is refused
+    first_k: int = bounded(5, 1, 1000)
+    ensemble_decay: float = bounded(0.01, 0.0, 10.0)
+    max_chunk_age_s: float = bounded(1.0, 0.001, 60.0)  # a chunk older than this on arrival is refused
     max_chunk_future_s: float = 0.05  # clocks disagree a little; more than this is a bug
     velocity_scale: float = 1.0  # of the firmware/URDF speed limits
     acceleration_scale: float = 1.0
@@ -63,6 +64,7 @@ class ExecutorConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def __post_init__(self) -> None:
+        check_bounds(self, "executor")
         if not 0 < self.command_period_s <= SLOWEST_COMMAND_PERIOD_S:
             raise ValueError(f"command_period_s must be in (0, {SLOWEST_COMMAND_PERIOD_S}] s (at least "
                              f"{1 / SLOWEST_COMMAND_PERIOD_S:g} Hz), got {self.command_period_s}")

@@ -39,7 +39,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from ssm_vla.config import ConfigError, from_mapping
+from ssm_vla.config import ConfigError, bounded, check_bounds, from_mapping
 from ssm_vla.interface import ARM_JOINT_NAMES
 from ssm_vla.robot.description import (
     FIRMWARE_MAX_JOINT_ACCELERATION,
@@ -330,30 +330,24 @@ class EStop:
 class SafetyConfig:
     """The safety layer's settings; load with `SafetyConfig.from_mapping` (unknown keys are errors)."""
 
-    joint_margin_rad: float = 0.02  # kept clear of each URDF joint limit
+    joint_margin_rad: float = bounded(0.02, 0.0, 0.5)  # kept clear of each URDF joint limit
     # How far past a hard limit a measured joint may read and still be moved back in (the power-on rest
     # pose sits on joint2's and joint3's limits; encoders report 0.001 degree steps, contact pushes a little).
-    limit_tolerance_rad: float = 0.01
-    velocity_scale: float = 1.0  # fraction of min(URDF, firmware) speed allowed; the planner plans below it
+    limit_tolerance_rad: float = bounded(0.01, 0.0, 0.2)
+    # Fraction of min(URDF, firmware) speed allowed; the planner plans below it.
+    velocity_scale: float = bounded(1.0, 0.01, 1.0)
     # At the driver's 200 Hz the firmware's 3 rad/s moves a joint 0.015 rad per command: 0.05 rad
     # leaves room for a slower command rate and still catches any IK branch flip.
-    max_step_rad: float = 0.05
+    max_step_rad: float = bounded(0.05, 0.001, 0.5)
     # Tracking lags a command by well under 0.05 rad at full speed; four times that is not lag.
-    max_tracking_error_rad: float = 0.2
+    max_tracking_error_rad: float = bounded(0.2, 0.01, 1.0)
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
-    chunk_timeout_s: float = 0.5  # action chunks
-    state_timeout_s: float = 0.05  # joint states: 10 driver cycles at 200 Hz
+    chunk_timeout_s: float = bounded(0.5, 0.01, 60.0)  # action chunks
+    state_timeout_s: float = bounded(0.05, 0.005, 5.0)  # joint states: 10 driver cycles at 200 Hz
     dry_run: bool = False  # check and publish everything except the joint command itself
 
     def __post_init__(self) -> None:
-        for name in ("joint_margin_rad", "limit_tolerance_rad"):
-            if not getattr(self, name) >= 0:
-                raise ConfigError(f"safety {name} must be >= 0, got {getattr(self, name)}")
-        if not 0 < self.velocity_scale <= 1:
-            raise ConfigError(f"safety velocity_scale must be in (0, 1], got {self.velocity_scale}")
-        for name in ("max_step_rad", "max_tracking_error_rad", "chunk_timeout_s", "state_timeout_s"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"safety {name} must be > 0, got {getattr(self, name)}")
+        check_bounds(self, "safety")
 
     @classmethod
     def from_mapping(cls, data, where: str = "safety") -> SafetyConfig:

@@ -41,6 +41,7 @@ from ssm_vla_policy.node_runtime import (
     DiagnosticsPublisher,
     NodeConfigError,
     declare,
+    declare_field,
     diagnostic_status,
     run_node,
     to_seconds,
@@ -77,19 +78,20 @@ class CameraIngestNode(Node):
                                   "devices through cv2.VideoCapture (colour only, no depth)."),
                 "opencv_devices": declare(self, "opencv_devices", list(d.opencv_devices),
                                           "source=opencv: one device per camera, an index ('0') or a path/URL."),
-                "output_width": declare(self, "output_width", d.output_width,
-                                        "Observation image width (px); center-crop then resize. 0: keep."),
-                "output_height": declare(self, "output_height", d.output_height,
-                                         "Observation image height (px). 0 (with width 0): keep the camera's size."),
-                "rate_hz": declare(self, "rate_hz", d.rate_hz, "At most this many Observations per second."),
-                "slop_s": declare(self, "slop_s", d.slop_s, "Largest |camera stamp - reference| (and rgb-depth "
-                                  "gap) accepted, s."),
-                "state_slop_s": declare(self, "state_slop_s", d.state_slop_s, "Largest |joint-state stamp - reference|"
-                                        " (s); < 0: slop_s. Lock-step sim: near 0 (wait for the frames' own tick)."),
-                "max_age_s": declare(self, "max_age_s", d.max_age_s, "A stream whose newest stamp is older than "
-                                     "this (s) stops the Observations."),
-                "frame_buffer": declare(self, "frame_buffer", d.frame_buffer,
-                                        "Frames kept per stream while a set waits for its other parts."),
+                "output_width": declare_field(self, d, "output_width",
+                                              "Observation image width (px); center-crop then resize. 0: keep."),
+                "output_height": declare_field(self, d, "output_height", "Observation image height (px). 0 (with "
+                                               "width 0): keep the camera's size."),
+                "rate_hz": declare_field(self, d, "rate_hz", "At most this many Observations per second."),
+                "slop_s": declare_field(self, d, "slop_s", "Largest |camera stamp - reference| (and rgb-depth "
+                                        "gap) accepted, s."),
+                "state_slop_s": declare_field(
+                    self, d, "state_slop_s", "Largest |joint-state stamp - reference| (s); < 0: slop_s. Lock-step "
+                    "sim: near 0 (wait for the frames' own tick)."),
+                "max_age_s": declare_field(self, d, "max_age_s", "A stream whose newest stamp is older than "
+                                           "this (s) stops the Observations."),
+                "frame_buffer": declare_field(self, d, "frame_buffer",
+                                              "Frames kept per stream while a set waits for its other parts."),
                 "publish_viewer_images": declare(self, "publish_viewer_images", d.publish_viewer_images,
                                                  "Republish the Observation's images on observation/<camera>/... "
                                                  "(only while someone subscribes)."),

@@ -26,7 +26,7 @@ from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.execution.chunks import Chunk
 from ssm_vla_policy.execution.control_loop import ControlLoop
-from ssm_vla_policy.execution.executor_core import ExecutorConfig, ExecutorCore, State
+from ssm_vla_policy.execution.executor_core import SLOWEST_COMMAND_PERIOD_S, ExecutorConfig, ExecutorCore, State
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
 from ssm_vla_policy.execution.safety import SafetyConfig
 from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
@@ -38,6 +38,7 @@ from ssm_vla_policy.node_runtime import (
     NodeConfigError,
     RCLError,
     declare,
+    declare_field,
     diagnostic_status,
     run_node,
     to_seconds,
@@ -55,44 +56,43 @@ class ExecutorNode(Node):
         box = safety_defaults.workspace
         try:
             safety = from_mapping(SafetyConfig, {
-                "joint_margin_rad": declare(self, "joint_margin_rad", safety_defaults.joint_margin_rad,
-                                            "Commands stay this far (rad) inside the joint limits."),
-                "limit_tolerance_rad": declare(
-                    self, "limit_tolerance_rad", safety_defaults.limit_tolerance_rad,
+                "joint_margin_rad": declare_field(self, safety_defaults, "joint_margin_rad",
+                                                  "Commands stay this far (rad) inside the joint limits."),
+                "limit_tolerance_rad": declare_field(
+                    self, safety_defaults, "limit_tolerance_rad",
                     "A joint measured within the margin, or up to this far (rad) past a limit (the power-on rest "
                     "pose), may move back inside; never further out."),
-                "velocity_scale": declare(self, "velocity_scale", safety_defaults.velocity_scale,
-                                          "Fraction (0..1] of the firmware/URDF joint speed limits."),
-                "max_step_rad": declare(self, "max_step_rad", safety_defaults.max_step_rad,
-                                        "Largest joint change (rad) allowed in one 5 ms command."),
-                "max_tracking_error_rad": declare(
-                    self, "max_tracking_error_rad", safety_defaults.max_tracking_error_rad,
+                "velocity_scale": declare_field(self, safety_defaults, "velocity_scale",
+                                                "Fraction of the firmware/URDF joint speed limits."),
+                "max_step_rad": declare_field(self, safety_defaults, "max_step_rad",
+                                              "Largest joint change (rad) allowed in one 5 ms command."),
+                "max_tracking_error_rad": declare_field(
+                    self, safety_defaults, "max_tracking_error_rad",
                     "Measured arm this far (rad) from its command: moved by something else; hold where it is."),
                 "workspace": {"x": tuple(declare(self, "workspace_x", list(box.x), "TCP x range (m, base_link).")),
                               "y": tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link).")),
                               "z_min": declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m): the table."),
                               "z_max": declare(self, "workspace_z_max", box.z_max, "Highest TCP z (m).")},
-                "chunk_timeout_s": declare(self, "chunk_timeout_s", safety_defaults.chunk_timeout_s,
-                                           "Hold when the newest chunk arrived longer ago than this (s)."),
-                "state_timeout_s": declare(self, "state_timeout_s", safety_defaults.state_timeout_s,
-                                           "Send nothing when the newest joint state is older than this (s)."),
+                "chunk_timeout_s": declare_field(self, safety_defaults, "chunk_timeout_s",
+                                                 "Hold when the newest chunk arrived longer ago than this (s)."),
+                "state_timeout_s": declare_field(self, safety_defaults, "state_timeout_s",
+                                                 "Send nothing when the newest joint state is older than this (s)."),
                 "dry_run": declare(self, "dry_run", safety_defaults.dry_run,
                                    "Compute and publish everything except the joint command."),
             }, where="executor parameters")
             command_rate_hz = declare(self, "command_rate_hz", 1.0 / CONTROL_PERIOD_S,
                                       "Joint commands per second (timer trigger): the driver's 200 Hz, or what a "
-                                      "slower driver takes (AgileX's at INFO log level passes ~110 Hz).")
-            if not command_rate_hz > 0:
-                raise NodeConfigError(f"command_rate_hz must be > 0, got {command_rate_hz}")
+                                      "slower driver takes (AgileX's at INFO log level passes ~110 Hz).",
+                                      bounds=(1.0 / SLOWEST_COMMAND_PERIOD_S, 1000.0))
             config = ExecutorConfig(
                 command_period_s=1.0 / command_rate_hz,
                 aggregation=declare(self, "aggregation", defaults.aggregation,
                                     "Chunk aggregation: replace, temporal_ensemble or first_k."),
-                first_k=declare(self, "first_k", defaults.first_k, "first_k: rows executed before replanning."),
-                ensemble_decay=declare(self, "ensemble_decay", defaults.ensemble_decay,
-                                       "temporal_ensemble: weight decay per control period (ACT's m)."),
-                max_chunk_age_s=declare(self, "max_chunk_age_s", defaults.max_chunk_age_s,
-                                        "Refuse chunks whose observation is older than this on arrival (s)."),
+                first_k=declare_field(self, defaults, "first_k", "first_k: rows executed before replanning."),
+                ensemble_decay=declare_field(self, defaults, "ensemble_decay",
+                                             "temporal_ensemble: weight decay per control period (ACT's m)."),
+                max_chunk_age_s=declare_field(self, defaults, "max_chunk_age_s",
+                                              "Refuse chunks whose observation is older than this on arrival (s)."),
                 velocity_scale=safety.velocity_scale,
                 safety=safety,
             )
@@ -104,7 +104,8 @@ class ExecutorNode(Node):
                                 "lock-step sim) or 'timer' (a 200 Hz control thread on absolute deadlines).")
         priority = declare(self, "realtime_priority", 0,
                            "timer trigger: SCHED_FIFO priority of the control thread (1..99; 0: normal). Needs "
-                           "CAP_SYS_NICE or an rtprio limit; refused, the thread runs at normal priority.")
+                           "CAP_SYS_NICE or an rtprio limit; refused, the thread runs at normal priority.",
+                           bounds=(0, 99))
         if self._trigger not in ("joint_state", "timer"):
             raise NodeConfigError(f"cycle_trigger must be 'joint_state' or 'timer', got {self._trigger!r}")
         if self._trigger == "joint_state" and abs(command_rate_hz * CONTROL_PERIOD_S - 1.0) > 1e-9:

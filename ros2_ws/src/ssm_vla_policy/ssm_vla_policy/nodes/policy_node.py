@@ -91,34 +91,37 @@ class PolicyNode(Node):
                                    "bundled policy (models/pretrained); empty: no model, no actions.")
         self._device = declare(self, "device", "cpu", "Torch device for inference: cpu, cuda or cuda:N.")
         replan_every = declare(self, "replan_every", 0, "Observations (control steps) between inferences; 0: half "
-                               "the checkpoint's chunk horizon.")
+                               "the checkpoint's chunk horizon.", bounds=(0, 1000))
         self._publish_visual_cot = declare(self, "publish_visual_cot", False,
                                            "Also publish VisualCoT's predicted next frame (rgb8 and 32FC1).")
-        threads = declare(self, "threads", 0, "Torch CPU threads for inference; 0: torch's default.")
+        threads = declare(self, "threads", 0, "Torch CPU threads for inference; 0: torch's default.",
+                         bounds=(0, 1024))
         compile_head = declare(self, "compile", False, "Run the flow head under torch.compile (slow first call).")
         expected_size = declare(self, "camera_size", INGEST_DEFAULTS.output_width,
                                 "Side of the square frames camera_ingest publishes (px); the checkpoint must have "
-                                "been trained on it. 0: not checked.")
+                                "been trained on it. 0: not checked.", bounds=(0, 4096))
         observation_period = declare(self, "observation_period_s", 1.0 / INGEST_DEFAULTS.rate_hz,
                                      "Seconds between Observations (camera_ingest's rate); the checkpoint's history "
-                                     "and chunk rows must be this far apart. 0: not checked.")
+                                     "and chunk rows must be this far apart. 0: not checked.", bounds=(0.0, 10.0))
         self._flow_noise = declare(self, "flow_noise", "zero",
                                    "Start of the flow head's Euler integration: 'zero' (deterministic; chosen on "
                                    "variant B, docs/EVALUATION.md) or 'sampled' (Gaussian, seeded by the sim episode "
                                    "and time).")
         self._latency_s = declare(self, "lockstep_latency_s", 0.0,
                                   "Lock-step sim only: sim seconds an inference takes; a chunk is published once the "
-                                  "clock reaches its observation's stamp plus this. 0: as soon as it is ready.")
+                                  "clock reaches its observation's stamp plus this. 0: as soon as it is ready.",
+                                  bounds=(0.0, 10.0))
         self._instruction = declare(self, "instruction", "", "Instruction to start with; the service and topic "
                                     "replace it. Empty: the observations' own instruction.")
         self._from_episode = declare(self, "instruction_from_episode", False,
                                      "Sim evaluation: take each subtask's instruction from episode_status as the "
                                      "bridge switches subtasks (the same sim tick on every run); the instruction "
                                      "topic and service are then ignored.")
-        status_period = declare(self, "status_period_s", 1.0, "Seconds between periodic PolicyStatus messages.")
+        status_period = declare(self, "status_period_s", 1.0, "Seconds between periodic PolicyStatus messages.",
+                        bounds=(0.01, 3600.0))
         self._max_observation_age_s = declare(
-            self, "max_observation_age_s", 0.5, "Observations older than this (s) count as stale in diagnostics."
-        )
+            self, "max_observation_age_s", 0.5, "Observations older than this (s) count as stale in diagnostics.",
+            bounds=(0.001, 60.0))
         box = WorkspaceBox()  # the executor's defaults: give both nodes the same values when changing them
         try:
             self._workspace = WorkspaceBox(
@@ -130,9 +133,6 @@ class PolicyNode(Node):
             raise NodeConfigError(str(exc)) from None
         self._kinematics = PiperKinematics()
         self._rows_moved_into_workspace = 0
-        if threads < 0 or replan_every < 0 or self._latency_s < 0:
-            raise NodeConfigError(f"threads, replan_every and lockstep_latency_s must be >= 0; got {threads}, "
-                                  f"{replan_every}, {self._latency_s}")
         self._device = _device(self._device)
         if self._flow_noise not in ("sampled", "zero"):
             raise NodeConfigError(f"flow_noise must be 'sampled' or 'zero', got {self._flow_noise!r}")

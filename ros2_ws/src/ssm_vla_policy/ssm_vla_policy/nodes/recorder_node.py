@@ -94,9 +94,12 @@ class RecorderNode(Node):
         self._compression = declare(self, "compression", "none",
                                     "mcap chunk compression: 'none' or 'zstd' (smaller bags, more CPU).")
         self._flush_period_s = declare(self, "flush_period_s", 1.0,
-                                       "Seconds between flushes to disk: at most this much is lost on a SIGKILL.")
-        depth = declare(self, "queue_depth", 1000, "Subscription queue depth of the non-camera topics.")
-        camera_depth = declare(self, "camera_queue_depth", 30, "Subscription queue depth of the camera topics.")
+                                       "Seconds between flushes to disk: at most this much is lost on a SIGKILL.",
+                                       bounds=(0.01, 3600.0))
+        depth = declare(self, "queue_depth", 1000, "Subscription queue depth of the non-camera topics.",
+                        bounds=(1, 1_000_000))
+        camera_depth = declare(self, "camera_queue_depth", 30, "Subscription queue depth of the camera topics.",
+                               bounds=(1, 10_000))
         if self._compression not in ("none", "zstd"):
             raise NodeConfigError(f"compression must be 'none' or 'zstd', got {self._compression!r}")
         if self._flush_period_s <= 0:

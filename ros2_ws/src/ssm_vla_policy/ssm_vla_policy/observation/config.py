@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ssm_vla.config import bounded, check_bounds
 from ssm_vla.interface import CAMERA_NAMES
 
 SOURCES = ("topics", "opencv")
@@ -18,15 +19,15 @@ class IngestConfig:
     # opencv only, one per camera in `cameras` order: a device index ("0") or a path/URL
     # ("/dev/video2", "rtsp://...", a video file).
     opencv_devices: tuple[str, ...] = ("0", "1")
-    output_width: int = 224  # the policy's input size; 0 x 0 keeps each camera's own size
-    output_height: int = 224
-    rate_hz: float = 10.0  # at most this many Observations per second
-    slop_s: float = 0.02  # largest |camera stamp - reference| (and rgb-depth gap) accepted
+    output_width: int = bounded(224, 0, 4096)  # the policy's input size; 0 x 0 keeps each camera's own size
+    output_height: int = bounded(224, 0, 4096)
+    rate_hz: float = bounded(10.0, 0.1, 1000.0)  # at most this many Observations per second
+    slop_s: float = bounded(0.02, 1e-4, 10.0)  # largest |camera stamp - reference| (and rgb-depth gap) accepted
     # largest |joint-state stamp - reference|; < 0: slop_s. A lock-step sim sets it near 0: the set waits for
     # its own tick's state, so an observation never depends on which of the two messages came first.
-    state_slop_s: float = -1.0
-    max_age_s: float = 0.5  # a stream whose newest stamp is older than this stops Observations
-    frame_buffer: int = 10  # frames kept per stream while waiting for the rest of a set
+    state_slop_s: float = bounded(-1.0, -1.0, 10.0)
+    max_age_s: float = bounded(0.5, 1e-3, 60.0)  # a stream whose newest stamp is older than this stops Observations
+    frame_buffer: int = bounded(10, 1, 10_000)  # frames kept per stream while waiting for the rest of a set
     publish_viewer_images: bool = True  # observation/<camera>/... for viewers (only when subscribed)
 
     def __post_init__(self) -> None:
@@ -42,16 +43,12 @@ class IngestConfig:
         if self.source == "opencv" and len(self.opencv_devices) != len(self.cameras):
             raise ValueError(f"opencv_devices needs one device per camera ({len(self.cameras)}: "
                              f"{', '.join(self.cameras)}), got {list(self.opencv_devices)}")
-        if (self.output_width == 0) != (self.output_height == 0) or self.output_width < 0 or self.output_height < 0:
+        check_bounds(self, "camera_ingest")
+        if (self.output_width == 0) != (self.output_height == 0):
             raise ValueError(f"output_width and output_height must both be positive, or both 0 (keep the camera's "
                              f"size), got {self.output_width}x{self.output_height}")
-        for name in ("rate_hz", "slop_s", "max_age_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.slop_s >= self.max_age_s:
             raise ValueError(f"slop_s ({self.slop_s}) must be smaller than max_age_s ({self.max_age_s})")
-        if self.frame_buffer < 1:
-            raise ValueError(f"frame_buffer must be at least 1, got {self.frame_buffer}")
 
     @property
     def has_depth(self) -> bool:
