@@ -259,10 +259,8 @@ def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> 
 
 def bench_transport(duration_s: float, with_default_transports: bool = True) -> dict:
     """The figures: keys for the shared-memory run, `..._no_shm` for Fast DDS's default transports."""
-    from ssm_vla_policy.cli.bench_commands import _machine
-
     log_dir = tempfile.mkdtemp(prefix="ssm-vla-bench-transport-")
-    data: dict = {"machine": _machine(), "logs": log_dir,
+    data: dict = {"logs": log_dir,
                   "setup": f"2 cameras x rgb8 + 32FC1 {HEIGHT}x{WIDTH} at {CAMERA_HZ:g} Hz, joint states "
                            f"{STATE_HZ:g} Hz; camera_ingest without resize; {duration_s:g} s after "
                            f"{WARMUP_S:g} s warm-up"}
@@ -273,6 +271,11 @@ def bench_transport(duration_s: float, with_default_transports: bool = True) -> 
         data.update({f"{k}_no_shm": v for k, v in _run(False, duration_s, log_dir).items()
                      if k != "observation_size"})
     return data
+
+
+def run(args: argparse.Namespace) -> dict:
+    """`ssm-vla bench transport`."""
+    return bench_transport(args.duration, with_default_transports=not args.shm_only)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
+import platform
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, TextIO
@@ -42,6 +44,11 @@ class CommandResult:
 
 # With --json the JSON object goes to the real stdout and everything else to stderr.
 json_stdout = stdout_to_stderr
+
+
+def machine() -> dict[str, Any]:
+    """What a benchmark ran on, printed with its figures."""
+    return {"cpus": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version()}
 
 
 def write_json(stream: TextIO, data: dict[str, Any]) -> None:
