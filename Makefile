@@ -14,7 +14,7 @@ WS_SOURCES := $(shell find $(WS)/src -type f -not -name '*.pyc' -not -path '*/__
 # Nothing here needs a sourced ROS: the venv is the ROS prefix (see docs/SETUP.md).
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 
-.PHONY: setup test demo doctor freeze clean
+.PHONY: setup test lint fmt demo doctor freeze clean
 .DEFAULT_GOAL := setup
 
 setup: $(STAMP_WS) $(LPIPS_WEIGHTS)
@@ -41,8 +41,15 @@ $(STAMP_WS): $(STAMP_DEPS) $(WS_SOURCES) models/pyproject.toml
 $(LPIPS_WEIGHTS) &: $(STAMP_DEPS) models/ssm_vla/encoders/lpips_convert.py | $(STAMP_WS)
 	$(VPY) -m ssm_vla.encoders.lpips_convert
 
-test: setup
+test: setup lint
 	$(VPY) -m pytest
+
+# ruff over every Python source (rules in ruff.toml); `make fmt` applies the fixes ruff can make itself.
+lint: setup
+	$(VENV)/bin/ruff check .
+
+fmt: setup
+	$(VENV)/bin/ruff check --fix .
 
 demo: setup
 	$(VENV)/bin/ssm-vla demo

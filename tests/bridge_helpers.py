@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import subprocess
-from typing import IO
+from pathlib import Path
 
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
@@ -23,12 +22,12 @@ def stamp_of(message) -> float:
     return message.header.stamp.sec + message.header.stamp.nanosec * 1e-9
 
 
-def start_bridge(processes, name: str, log: IO | None = None, **parameters):
-    """`parameters` are the bridge's ROS parameters; `log` (a file) takes its output instead of a pipe."""
+def start_bridge(processes, name: str, log: Path | None = None, **parameters):
+    """`parameters` are the bridge's ROS parameters; `log` (a path) takes its output instead of a pipe."""
     args = [BRIDGE, "--ros-args", "-r", f"__node:={name}"]
     for key, value in parameters.items():
         args += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
-    return processes.start(args, **({} if log is None else {"stdout": log, "stderr": subprocess.STDOUT}))
+    return processes.start(args, log=log)
 
 
 class Watch:

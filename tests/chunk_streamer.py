@@ -6,6 +6,7 @@ leading on from the newest joint state, until it is killed.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import numpy as np
@@ -44,10 +45,8 @@ def main() -> None:
         pub.publish(chunk_message(rows, "joint_absolute@1", PERIOD_S, state.header.stamp))
 
     node.create_timer(PERIOD_S, send)
-    try:
+    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
 
 
 if __name__ == "__main__":

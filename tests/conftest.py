@@ -43,8 +43,13 @@ class ProcessPool:
 
     def __init__(self) -> None:
         self._procs: list[subprocess.Popen] = []
+        self._logs: list = []
 
-    def start(self, argv, **kwargs) -> subprocess.Popen:
+    def start(self, argv, log: Path | None = None, **kwargs) -> subprocess.Popen:
+        """`log`: a file for the process's stdout and stderr (read it any time), instead of pipes."""
+        if log is not None:
+            self._logs.append(open(log, "w"))  # noqa: SIM115 (closed in end_all, after the process)
+            kwargs.update(stdout=self._logs[-1], stderr=subprocess.STDOUT)
         kwargs.setdefault("stdout", subprocess.PIPE)
         kwargs.setdefault("stderr", subprocess.PIPE)
         kwargs.setdefault("text", True)
@@ -65,6 +70,8 @@ class ProcessPool:
             for stream in (proc.stdout, proc.stderr):
                 if stream:
                     stream.close()
+        for log in self._logs:
+            log.close()
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ gets an empty response, which the test reports as a mismatch.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 import rclpy
@@ -49,10 +50,8 @@ def main(seed: int) -> int:
     for name, type_ in service_types().items():
         node.create_service(type_, f"roundtrip/{name}", serve(type_))
     node.get_logger().info("interface peer ready")
-    try:
+    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
         rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
     node.destroy_node()
     rclpy.try_shutdown()
     return 0

@@ -37,7 +37,7 @@ def test_a_successful_episode_is_one_complete_bag(collected):
 
 
 def test_the_bag_holds_what_training_needs(collected):
-    out, result = collected
+    _, result = collected
     episode = open_episode(single_json_object(result.stdout)["bags"][0]["bag"])
     for topic in ("/observation", "/joint_ctrl_single", "/episode_status", "/action_chunk", "/joint_states_single"):
         assert episode.topics[topic].count > 0, topic

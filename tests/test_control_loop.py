@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 import time
@@ -36,7 +37,7 @@ def test_a_slow_cycle_is_counted_as_an_overrun_and_not_made_up():
     loop = ControlLoop(0.005, step)
     run_for(loop, 0.2)
     assert loop.overruns == 1
-    gaps = [b - a for a, b in zip(calls[3:], calls[4:])]
+    gaps = [b - a for a, b in itertools.pairwise(calls[3:])]
     assert max(gaps) < 0.004 * 3  # no burst of catch-up cycles after the slow one... and no long gap either
 
 

@@ -46,7 +46,7 @@ def test_node_joins_the_graph_and_exits_zero_on_sigint(package, executable, proc
     proc = processes.start([ros2_run_path(package, executable), "--ros-args", "-r", f"__node:={name}"])
     assert wait_for_node(ros_node, name, timeout_s=30), f"{name} never appeared: {proc.poll()}"
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=15)
+    _, err = proc.communicate(timeout=15)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
 import sys
 from pathlib import Path
 
@@ -185,13 +184,13 @@ def test_when_joint_states_stop_the_executor_stops_commanding(processes, ros_nod
 
 def test_a_short_sequence_of_chunks_picks_up_the_pink_ball(processes, ros_node, tmp_path):
     ball = plan_episode(load_suite(), ["put_ball_in_box"], 0, "A").objects["pink_ball"]  # the bridge's first episode
-    logs = {name: open(tmp_path / f"{name}.log", "w") for name in ("bridge", "executor")}
+    logs = {name: tmp_path / f"{name}.log" for name in ("bridge", "executor")}
     # Lock-step: a grasp is physics, and a busy machine that stalls the executor past its state watchdog would
     # hold the arm mid-descent (test_the_tool_tracks_a_square_in_real_time covers the wall clock).
     start_bridge(processes, "pick_bridge", log=logs["bridge"], timing_mode="lockstep",
                  lockstep_wait_for="joint_command")
     processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"],
-                    stdout=logs["executor"], stderr=subprocess.STDOUT)
+                    log=logs["executor"])
     states, enabled = [], []
     ros_node.create_subscription(JointState, "joint_states_single", states.append, 50)
     ros_node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: enabled.extend(
@@ -226,7 +225,7 @@ def test_a_short_sequence_of_chunks_picks_up_the_pink_ball(processes, ros_node, 
         count = len(states)
         assert spin_until(ros_node, lambda seen=count: len(states) > seen, 10)
     final = states[-1]
-    told = "\n".join(f"--- {name}:\n{(tmp_path / f'{name}.log').read_text()[-3000:]}" for name in logs)
+    told = "\n".join(f"--- {name}:\n{path.read_text()[-3000:]}" for name, path in logs.items())
     assert tcp_of(final)[2] == pytest.approx(0.10, abs=0.01), told
     assert final.position[6] > 0.05, told  # the fingers closed on the 6 cm ball, not on air
     assert np.median(errors) < 0.02

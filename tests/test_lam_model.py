@@ -42,15 +42,19 @@ def test_output_shapes_follow_the_config():
     assert out.indices.shape == (2, n, t) and out.indices.dtype == torch.int64
     assert out.latents.shape == out.quantized.shape == (2, n, t, cfg.quantizer.code_dim)
     assert out.rgb.shape == (2, n, 3, s, s) and out.depth.shape == (2, n, s, s)
-    assert 0 < float(out.rgb.detach().min()) and float(out.rgb.detach().max()) < 1
+    assert float(out.rgb.detach().min()) > 0 and float(out.rgb.detach().max()) < 1
     assert float(out.depth.detach().min()) > 0
 
 
 def test_mask_lets_frame_j_see_frames_up_to_j_and_query_k_frames_up_to_k_and_its_own_tokens():
     # 3 frames x 2 spatial tokens, then 2 queries x 2 tokens; True = blocked.
     allowed = ~encoder_attention_mask(frames=3, spatial=2, queries=2, tokens=2)
-    f = lambda j: slice(2 * j, 2 * j + 2)
-    q = lambda k: slice(6 + 2 * (k - 1), 6 + 2 * k)
+    def f(j):  # frame j's tokens
+        return slice(2 * j, 2 * j + 2)
+
+    def q(k):  # query k's tokens
+        return slice(6 + 2 * (k - 1), 6 + 2 * k)
+
     assert allowed[f(1), f(0)].all() and allowed[f(1), f(1)].all() and not allowed[f(1), f(2)].any()
     assert not allowed[f(2), 6:].any()  # frames never read queries
     assert allowed[q(1), :4].all() and not allowed[q(1), f(2)].any()

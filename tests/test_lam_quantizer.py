@@ -67,7 +67,9 @@ def test_eval_mode_leaves_the_codebook_alone():
 
 def test_dead_codes_are_restarted_from_encoder_outputs_and_used_again():
     vq = _vq(ema_decay=0.9).train()
-    data = lambda: torch.randn(256, 4)
+    def data():
+        return torch.randn(256, 4)
+
     vq(data())
     with torch.no_grad():  # push half of the codebook far from the data: nothing is assigned to it any more
         vq.codebook[:4] = 1000.0

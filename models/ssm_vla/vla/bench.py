@@ -49,7 +49,7 @@ def preset_policy(name: str, device: str = "cpu", compile: bool = False) -> Poli
     stats = NormStats.identity(config.inputs.proprio_dim, 7)
     model = VlaModel(config, stats).to(device).eval()
     spec = DeploymentSpec(
-        cameras=config.inputs.cameras, camera_size={c: CAMERA_SIZE for c in config.inputs.cameras},
+        cameras=config.inputs.cameras, camera_size=dict.fromkeys(config.inputs.cameras, CAMERA_SIZE),
         image_size=config.inputs.image_size, image_encoder=config.inputs.image_encoder.name,
         image_encoder_sha256=state_sha256(image_encoder), language_encoder=config.inputs.language_encoder,
         history=config.inputs.history, action_space="ee_delta@1", action_dim=7, horizon=config.action.horizon,

@@ -246,7 +246,7 @@ class VlaWindows(torch.utils.data.Dataset):
                                            "vision.depth_target 'pseudo' needs depth_mono.<camera> and "
                                            "depth_sparse_mm.<camera> (depth.py)")
                     value = torch.from_numpy(arrays[name].astype(np.float32))
-                    if name.startswith("depth_mm") or name.startswith("depth_sparse_mm"):
+                    if name.startswith(("depth_mm", "depth_sparse_mm")):
                         value = value / 1000.0
                     out[key] = resize_square(value, size, depth=True)
             self._vision_frames[episode] = out

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from piper_sim_bridge.world import JointTarget, RobotState
-from ssm_vla.interface import ARM_JOINT_NAMES, DRIVER_JOINT_NAMES, GRIPPER_JOINT_NAME
+from ssm_vla.interface import ARM_JOINT_NAMES, DRIVER_JOINT_NAMES
 from ssm_vla.robot.description import RobotDescription
 
 GRIPPER_EFFORT_RANGE = (0.5, 3.0)  # the real driver clips effort[6] to this

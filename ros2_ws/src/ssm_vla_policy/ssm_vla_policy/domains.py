@@ -23,7 +23,7 @@ def claim_domain_id(avoid: tuple[int, ...] = ()) -> int:
         domain = 1 + (start + i) % 101
         if domain in avoid:
             continue
-        handle = open(lock_dir / f"{domain}.lock", "w")
+        handle = open(lock_dir / f"{domain}.lock", "w")  # noqa: SIM115 (held while the claim lasts)
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

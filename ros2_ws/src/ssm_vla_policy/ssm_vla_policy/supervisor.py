@@ -7,6 +7,7 @@ are kept so a death can be reported with its cause.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import signal
 import subprocess
@@ -151,10 +152,8 @@ class Supervisor:
                     child.proc.send_signal(sig)
             deadline = time.monotonic() + wait_s
             for child in running:
-                try:
+                with contextlib.suppress(subprocess.TimeoutExpired):
                     child.proc.wait(max(0.0, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    pass
             running = [c for c in running if c.proc.poll() is None]
             if not running:
                 break

@@ -109,12 +109,12 @@ def bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
 
     log_dir = tempfile.mkdtemp(prefix="ssm-vla-bench-executor-")
     kinematics = PiperKinematics()
-    executor_log = open(f"{log_dir}/executor.log", "w")
+    executor_log = open(f"{log_dir}/executor.log", "w")  # noqa: SIM115 (the child writes it; closed at the end)
     prefix, refused = _realtime_prefix(args.priority)
     if refused:
         out["realtime_note"] = refused
     listener_out = f"{log_dir}/arrivals.json"
-    listener_log = open(f"{log_dir}/driver_side.log", "w")
+    listener_log = open(f"{log_dir}/driver_side.log", "w")  # noqa: SIM115 (as executor_log)
     listener = subprocess.Popen([*prefix, sys.executable, "-m", "ssm_vla_policy.cli.command_listener", listener_out],
                                 stdout=listener_log, stderr=subprocess.STDOUT)
     executor = subprocess.Popen([*prefix, str(find_executable("ssm_vla_policy", "executor")), "--ros-args", "-p",

@@ -138,7 +138,7 @@ def _episode(services: _Services, recorder: subprocess.Popen, size: tuple[int, i
     from ssm_vla_policy.cli.output import CliError
 
     start_type, stop_type = services.types
-    log = open(Path(log_dir) / f"publisher_{label}.log", "w")
+    log = open(Path(log_dir) / f"publisher_{label}.log", "w")  # noqa: SIM115 (the child writes it)
     publisher = subprocess.Popen([sys.executable, "-m", "ssm_vla_policy.cli.bench_record", "publish",
                                   str(size[0]), str(size[1]), str(RATE_HZ), str(duration_s)],
                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True)
@@ -193,7 +193,7 @@ def run(args: argparse.Namespace) -> dict:
     recorder, services = None, None
     try:
         for compression in dict.fromkeys(c for _, c in runs):
-            recorder_log = open(Path(log_dir) / f"recorder_{compression}.log", "w")
+            recorder_log = open(Path(log_dir) / f"recorder_{compression}.log", "w")  # noqa: SIM115 (the child's)
             recorder = subprocess.Popen(
                 [str(find_executable("ssm_vla_policy", "recorder")), "--ros-args",
                  "-p", f"output_dir:={log_dir}/bags_{compression}", "-p", f"compression:={compression}",

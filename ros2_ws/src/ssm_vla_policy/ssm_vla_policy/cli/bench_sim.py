@@ -28,7 +28,7 @@ class _BridgeProbe:
         args = [str(find_executable("piper_sim_bridge", "sim_bridge")), "--ros-args"]
         for key, value in parameters.items():
             args += ["-p", f"{key}:={str(value).lower() if isinstance(value, bool) else value}"]
-        self.log = open(os.path.join(log_dir, "sim_bridge.log"), "w")
+        self.log = open(os.path.join(log_dir, "sim_bridge.log"), "w")  # noqa: SIM115 (the child writes it)
         self.proc = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT)
         self.context = rclpy.Context()
         rclpy.init(context=self.context)

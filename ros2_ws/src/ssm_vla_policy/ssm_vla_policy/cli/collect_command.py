@@ -25,7 +25,7 @@ def plan(tasks: list[str], episodes: int, variant: str, seed: int) -> list:
 
     suite = load_suite()
     planned = []
-    for i in range(episodes):
+    for _ in range(episodes):
         for task in tasks:
             s = seed + len(planned)
             try:

@@ -95,7 +95,7 @@ def _resume(out: Path, identity: dict) -> dict:
     done = {}
     path = out / CHAINS_FILE
     if path.exists():
-        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        for line in path.read_text(encoding="utf-8").splitlines():
             try:
                 record = json.loads(line)
                 chain = ChainResult(int(record["seed"]), tuple(record["tasks"]),

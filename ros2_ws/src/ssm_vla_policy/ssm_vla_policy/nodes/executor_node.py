@@ -268,7 +268,7 @@ class ExecutorNode(Node):
             t = (i + 1) * planned.period_s
             plan.points.append(JointTrajectoryPoint(
                 positions=[float(v) for v in target],
-                time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
+                time_from_start=Duration(sec=int(t), nanosec=round((t % 1) * 1e9))))
         self._plan_pub.publish(plan)
 
     def _cycle(self, now: float, stamp) -> None:

@@ -204,7 +204,7 @@ class PolicyNode(Node):
             spec = read_deployment_spec(self._checkpoint)
             expected = {}
             if expected_size:
-                expected["camera_size"] = {c: (expected_size, expected_size) for c in spec.cameras}
+                expected["camera_size"] = dict.fromkeys(spec.cameras, (expected_size, expected_size))
             if observation_period:
                 expected["control_period_s"] = observation_period
             policy = Policy.load(self._checkpoint, device=self._device, expected=expected, compile=compile_head)
@@ -370,7 +370,7 @@ class PolicyNode(Node):
                     self._error_locked(f"no chunk for the observation at {to_seconds(job.stamp):.3f} s: {exc}")
                     self._acknowledge(job.stamp)
                 continue
-            except Exception as exc:  # a model bug must not kill the node silently: say it, and go on holding
+            except Exception as exc:  # noqa: BLE001 - a model bug must not kill the node silently: say it, hold
                 with self._lock:
                     self._error_locked(f"inference failed at {to_seconds(job.stamp):.3f} s: "
                                        f"{type(exc).__name__}: {exc}")
