@@ -174,3 +174,46 @@ def test_an_episode_of_the_model_policy_repeats_exactly_on_a_busier_machine(tmp_
     subtasks = [single_json_object(r.stdout)["chain_results"][0]["subtasks"] for r in (quiet, busy)]
     print(subtasks[0])
     assert subtasks[0] == subtasks[1]
+
+
+def _processes_naming(text: str) -> list[int]:
+    """PIDs whose command line mentions `text` (the graph's nodes name their run directory's params file)."""
+    from pathlib import Path
+
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            if text in cmdline.read_bytes().decode(errors="replace"):
+                found.append(int(cmdline.parent.name))
+        except OSError:  # the process ended while we looked
+            continue
+    return found
+
+
+def test_sigint_stops_an_evaluation_with_graphs_side_by_side_and_keeps_the_finished_chains(tmp_path):
+    import signal
+    import subprocess
+    import time
+
+    from conftest import VENV_BIN
+
+    out = tmp_path / "eval"
+    run = subprocess.Popen([str(VENV_BIN / "ssm-vla"), "eval", "--policy", "expert", "--variant", "A", "--tasks",
+                            "close_drawer", "--chain-length", "1", "--chains", "8", "--workers", "2", "--out",
+                            str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not (out / "chains.jsonl").is_file() or not (out / "chains.jsonl").read_text().strip():
+            assert run.poll() is None and time.monotonic() < deadline, "no chain finished"
+            time.sleep(0.5)
+        run.send_signal(signal.SIGINT)
+        stdout, _ = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+            run.wait()
+    assert run.returncode != 0
+    assert "stopped early: interrupted" in stdout
+    kept = (out / "chains.jsonl").read_text().splitlines()
+    assert 1 <= len(kept) < 8
+    assert _processes_naming(str(out)) == []  # both graphs' nodes are gone

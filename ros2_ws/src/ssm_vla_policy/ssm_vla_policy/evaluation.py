@@ -11,11 +11,13 @@ started) passes, and the chain ends there.
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +28,9 @@ from ssm_vla_policy.eval_report import RolloutFrame
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
 from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
 from ssm_vla_policy.inference.observations import rgb_array, stamp_ns
+
+if TYPE_CHECKING:
+    from ssm_vla_policy.supervisor import Supervisor
 
 EXECUTOR_SAFETY = "executor: safety"  # diagnostics status with the executor's hold counters
 SIM_COMMANDS = "sim_bridge: commands"  # diagnostics status saying whether the (simulated) arm is enabled
@@ -251,14 +256,18 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedChain], run_dir: Path, li
                         policy: bool = True, capture: bool = False,
                         on_chain: Callable[[ChainResult], None] = lambda _: None,
                         on_subtask: Callable[[PlannedChain, SubtaskResult, list], None] = lambda *_: None,
-                        echo=None, domain_id: int | None = None) -> GraphRun:
+                        echo=None, domain_id: int | None = None,
+                        on_supervisor: Callable[[Supervisor], None] = lambda _: None) -> GraphRun:
     """Start `graph` (supervised processes), run `chains` through it from an operator thread, stop it.
-    `domain_id`: the ROS domain of this graph and its operator (None: ROS_DOMAIN_ID)."""
+    `domain_id`: the ROS domain of this graph and its operator (None: ROS_DOMAIN_ID). Called from the main
+    thread, SIGINT/SIGTERM stop the run; from another, the caller stops it through the supervisor it is
+    handed (`on_supervisor`)."""
     from ssm_vla_policy.launcher import process_specs
     from ssm_vla_policy.supervisor import Supervisor
 
     environ = dict(os.environ, **({"ROS_DOMAIN_ID": str(domain_id)} if domain_id is not None else {}))
     supervisor = Supervisor(process_specs(graph, run_dir, environ), log_dir=run_dir / "logs", echo=echo)
+    on_supervisor(supervisor)
     stop = threading.Event()
     done: list[ChainResult] = []
     state: dict = {"figures": RunFigures(), "nodes": []}
@@ -272,8 +281,8 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedChain], run_dir: Path, li
                 result = evaluator.run(chain, lambda sub, frames, chain=chain: on_subtask(chain, sub, frames))
                 done.append(result)
                 on_chain(result)
-        except OperatorError as exc:
-            state["error"] = str(exc)
+        except OperatorError as exc:  # a wait cut short by a stop request fails too: say why it was cut
+            state["error"] = "interrupted" if stop.is_set() else str(exc)
         except KeyboardInterrupt:
             state["error"] = "interrupted"
         finally:
@@ -307,6 +316,18 @@ def run_chains_in_parallel(graph, chains: Sequence[PlannedChain], run_dir: Path,
     runs: list[GraphRun | None] = [None] * workers
     lock = threading.Lock()
     callback = kwargs.pop("on_chain", lambda _: None)
+    supervisors: list[Supervisor] = []
+    interrupted = threading.Event()
+
+    def supervised(supervisor: Supervisor) -> None:
+        supervisors.append(supervisor)
+        if interrupted.is_set():  # the signal came before this graph started
+            supervisor.request_stop()
+
+    def interrupt(*_) -> None:  # the workers' supervisors run in threads: the main thread passes signals on
+        interrupted.set()
+        for supervisor in supervisors:
+            supervisor.request_stop()
 
     def on_chain(result) -> None:
         with lock:  # the caller's bookkeeping (progress bar, results file) sees one chain at a time
@@ -314,11 +335,16 @@ def run_chains_in_parallel(graph, chains: Sequence[PlannedChain], run_dir: Path,
 
     def work(i: int) -> None:
         runs[i] = run_chains_on_graph(graph, list(chains[i::workers]), run_dir / f"worker{i}", on_chain=on_chain,
-                                      domain_id=domains[i], **kwargs)
+                                      domain_id=domains[i], on_supervisor=supervised, **kwargs)
 
-    threads = [threading.Thread(target=work, args=(i,), name=f"eval-worker{i}") for i in range(workers)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        threads = [threading.Thread(target=work, args=(i,), name=f"eval-worker{i}") for i in range(workers)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return [r for r in runs if r is not None]

@@ -10,6 +10,7 @@ from collections import deque
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from std_msgs.msg import String
 
@@ -26,7 +27,10 @@ class GraphOperator:
     def __init__(self, name: str, service_timeout_s: float = 30.0, stop: threading.Event | None = None,
                  domain_id: int | None = None):
         self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)  # None: ROS_DOMAIN_ID
+        # No rclpy signal handlers: the command that runs the operator owns SIGINT/SIGTERM (it stops the graph
+        # it supervises); rclpy's would take the signal from it in any thread and stop nothing.
+        rclpy.init(context=self.context, domain_id=domain_id,  # None: ROS_DOMAIN_ID
+                   signal_handler_options=SignalHandlerOptions.NO)
         self.node: Node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
