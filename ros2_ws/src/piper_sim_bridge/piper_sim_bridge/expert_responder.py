@@ -21,6 +21,7 @@ from ssm_vla.action_space import get_action_space
 from ssm_vla.interface import ARM_JOINT_NAMES, STACK, joint_positions
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import ActionChunk, Observation, StageTiming
+from ssm_vla_policy import qos
 from ssm_vla_policy.chunk_messages import chunk_message
 from ssm_vla_policy.node_runtime import ERROR, OK, NodeConfigError, declare, diagnostic_status, to_seconds
 
@@ -51,8 +52,8 @@ class ExpertResponder:
         self._episode_id = 0
         self._answered = 0
         self._reported_state = ""
-        self._pub = node.create_publisher(ActionChunk, STACK.action_chunk, 10)
-        node.create_subscription(Observation, STACK.observation, self._on_observation, 10)
+        self._pub = node.create_publisher(ActionChunk, STACK.action_chunk, qos.COMMANDS)
+        node.create_subscription(Observation, STACK.observation, self._on_observation, qos.OBSERVATIONS)
 
     def new_episode(self, run: EpisodeRun, episode_id: int) -> None:
         """Called (under the bridge's lock) after every reset."""

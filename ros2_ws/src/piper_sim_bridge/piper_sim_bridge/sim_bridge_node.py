@@ -31,7 +31,6 @@ from geometry_msgs.msg import Pose, PoseStamped
 from piper_msgs.msg import PiperStatusMsg
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, Header
@@ -53,6 +52,7 @@ from piper_sim_bridge.world import DEFAULT_CAMERAS, CameraConfig, JointTarget, P
 from ssm_vla.interface import DRIVER, DRIVER_PERIOD_S, STACK, camera_topic
 from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, PolicyStatus
 from ssm_vla_msgs.srv import ResetEpisode
+from ssm_vla_policy import qos
 from ssm_vla_policy.node_runtime import (
     ERROR,
     OK,
@@ -215,29 +215,29 @@ class SimBridgeNode(Node):
         self._frame_sent: list = []  # the camera messages of the newest tick with frames
         self._frame_is_current = False  # ... which is the current tick
 
-        self._clock_pub = self.create_publisher(Clock, "/clock", 10)
-        self._state_pub = self.create_publisher(JointState, DRIVER.joint_states, 10)
-        self._pose_pub = self.create_publisher(Pose, DRIVER.end_pose, 10)
-        self._pose_stamped_pub = self.create_publisher(PoseStamped, DRIVER.end_pose + "_stamped", 10)
+        self._clock_pub = self.create_publisher(Clock, "/clock", qos.STATUS)
+        self._state_pub = self.create_publisher(JointState, DRIVER.joint_states, qos.DRIVER_FEEDBACK)
+        self._pose_pub = self.create_publisher(Pose, DRIVER.end_pose, qos.DRIVER_FEEDBACK)
+        self._pose_stamped_pub = self.create_publisher(PoseStamped, DRIVER.end_pose + "_stamped", qos.DRIVER_FEEDBACK)
         self._camera_pubs = {
-            c.name: (self.create_publisher(Image, camera_topic(c.name, "rgb"), qos_profile_sensor_data),
-                     self.create_publisher(Image, camera_topic(c.name, "depth"), qos_profile_sensor_data),
-                     self.create_publisher(CameraInfo, camera_topic(c.name, "rgb_info"), qos_profile_sensor_data),
-                     self.create_publisher(CameraInfo, camera_topic(c.name, "depth_info"), qos_profile_sensor_data))
+            c.name: (self.create_publisher(Image, camera_topic(c.name, "rgb"), qos.SENSOR_DATA),
+                     self.create_publisher(Image, camera_topic(c.name, "depth"), qos.SENSOR_DATA),
+                     self.create_publisher(CameraInfo, camera_topic(c.name, "rgb_info"), qos.SENSOR_DATA),
+                     self.create_publisher(CameraInfo, camera_topic(c.name, "depth_info"), qos.SENSOR_DATA))
             for c in cameras
         }
-        self._episode_pub = self.create_publisher(EpisodeStatus, STACK.episode_status, 10)
-        self._feedback_pub = self.create_publisher(JointState, DRIVER.joint_states_feedback, 10)
-        self._joint_ctrl_pub = self.create_publisher(JointState, DRIVER.joint_ctrl, 10)
-        self._arm_status_pub = self.create_publisher(PiperStatusMsg, DRIVER.arm_status, 10)
+        self._episode_pub = self.create_publisher(EpisodeStatus, STACK.episode_status, qos.STATUS)
+        self._feedback_pub = self.create_publisher(JointState, DRIVER.joint_states_feedback, qos.DRIVER_FEEDBACK)
+        self._joint_ctrl_pub = self.create_publisher(JointState, DRIVER.joint_ctrl, qos.DRIVER_FEEDBACK)
+        self._arm_status_pub = self.create_publisher(PiperStatusMsg, DRIVER.arm_status, qos.DRIVER_FEEDBACK)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_subscription(JointState, DRIVER.joint_command, self._on_command, 10)
-        self.create_subscription(Bool, DRIVER.enable, self._on_enable, 10)
-        self.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk_seen, 10)
+        self.create_subscription(JointState, DRIVER.joint_command, self._on_command, qos.COMMANDS)
+        self.create_subscription(Bool, DRIVER.enable, self._on_enable, qos.COMMANDS)
+        self.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk_seen, qos.COMMANDS)
         self.create_subscription(Header, STACK.chunk_receipts,
-                                 lambda m: self._barrier.note("chunk_receipt", to_seconds(m.stamp)), 10)
+                                 lambda m: self._barrier.note("chunk_receipt", to_seconds(m.stamp)), qos.COMMANDS)
         # A policy that replans every few frames passes over the others, and says so in its status.
-        self.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, 10)
+        self.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, qos.STATUS)
         self.create_service(ResetEpisode, STACK.reset_episode_service, self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
         self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._diagnostics.publish) if expert else None

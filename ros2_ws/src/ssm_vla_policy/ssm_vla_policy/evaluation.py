@@ -24,6 +24,7 @@ import numpy as np
 from ssm_vla.interface import STACK
 from sensor_msgs.msg import Image
 from ssm_vla_msgs.msg import ActionChunk, LatentPlan, Observation, PolicyStatus
+from ssm_vla_policy import qos
 from ssm_vla_policy.eval_report import RolloutFrame
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
 from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
@@ -120,14 +121,14 @@ class Evaluator(GraphOperator):
         self._capture_from_ns: int | None = None  # episode time 0 of the subtask under way
         self._cot = self._plan = None
         if capture:
-            self.node.create_subscription(Observation, STACK.observation, self._on_observation, 10)
-            self.node.create_subscription(Image, STACK.visual_cot_rgb, self._on_cot, 10)
-            self.node.create_subscription(LatentPlan, STACK.latent_plan, self._on_plan, 10)
+            self.node.create_subscription(Observation, STACK.observation, self._on_observation, qos.OBSERVATIONS)
+            self.node.create_subscription(Image, STACK.visual_cot_rgb, self._on_cot, qos.STATUS)
+            self.node.create_subscription(LatentPlan, STACK.latent_plan, self._on_plan, qos.STATUS)
         self._counting = False
         self._wait_for_policy = policy
         self.policy_status: PolicyStatus | None = None
-        self.node.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, 50)
-        self.node.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, 50)
+        self.node.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, qos.STATUS_BUFFERED)
+        self.node.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, qos.STATUS_BUFFERED)
 
     def _on_policy_status(self, msg: PolicyStatus) -> None:
         self.policy_status = msg

@@ -17,6 +17,7 @@ from std_msgs.msg import String
 from ssm_vla.interface import STACK
 from ssm_vla_msgs.msg import EpisodeStatus
 from ssm_vla_msgs.srv import ResetEpisode
+from ssm_vla_policy import qos
 
 
 class OperatorError(RuntimeError):
@@ -40,9 +41,9 @@ class GraphOperator:
         self.statuses: deque[EpisodeStatus] = deque(maxlen=1000)  # every one, in order, for whoever consumes them
         self.diagnostics: dict[str, DiagnosticStatus] = {}  # newest status by name
         self.reset_client = self.node.create_client(ResetEpisode, STACK.reset_episode_service)
-        self._instruction = self.node.create_publisher(String, STACK.instruction, 10)
-        self.node.create_subscription(EpisodeStatus, STACK.episode_status, self._on_status, 50)
-        self.node.create_subscription(DiagnosticArray, STACK.diagnostics, self._on_diagnostics, 50)
+        self._instruction = self.node.create_publisher(String, STACK.instruction, qos.STATUS)
+        self.node.create_subscription(EpisodeStatus, STACK.episode_status, self._on_status, qos.STATUS_BUFFERED)
+        self.node.create_subscription(DiagnosticArray, STACK.diagnostics, self._on_diagnostics, qos.STATUS_BUFFERED)
 
     def close(self) -> None:
         self.executor.shutdown()

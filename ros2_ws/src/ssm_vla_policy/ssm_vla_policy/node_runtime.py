@@ -19,6 +19,7 @@ from rclpy.node import Node
 
 from ssm_vla.config import field_bounds
 from ssm_vla.interface import STACK
+from ssm_vla_policy import qos
 
 # What a publish raises once SIGINT/SIGTERM has shut the context down. rclpy exports it nowhere public; this is
 # the name rclpy itself uses (not the private extension module).
@@ -118,7 +119,7 @@ class DiagnosticsPublisher:
     def __init__(self, node: Node, collect: Callable[[], list[DiagnosticStatus]], period_s: float = 1.0):
         self._node = node
         self._collect = collect
-        self._pub = node.create_publisher(DiagnosticArray, STACK.diagnostics, 10)
+        self._pub = node.create_publisher(DiagnosticArray, STACK.diagnostics, qos.STATUS)
         self._timer = node.create_timer(period_s, self.publish)
 
     def publish(self) -> None:

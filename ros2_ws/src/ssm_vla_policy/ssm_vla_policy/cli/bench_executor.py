@@ -102,6 +102,7 @@ def bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     from ssm_vla.interface import DRIVER_JOINT_NAMES
     from ssm_vla.robot.kinematics import PiperKinematics
     from ssm_vla_msgs.msg import ActionChunk
+    from ssm_vla_policy import qos
     from ssm_vla_policy.ament import find_executable
     from ssm_vla_policy.chunk_messages import chunk_message
     from ssm_vla_policy.execution.reference_motions import PERIOD_S, SQUARE_DURATION_S, SquareFollower
@@ -125,8 +126,8 @@ def bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     try:
         with bridge({"timing_mode": "realtime", "episode_tasks": "put_ball_in_box"}, log_dir) as b:
             commands = []
-            b.node.create_subscription(JointState, "joint_ctrl_single", lambda m: commands.append(m), 50)
-            chunks = b.node.create_publisher(ActionChunk, "action_chunk", 10)
+            b.node.create_subscription(JointState, "joint_ctrl_single", lambda m: commands.append(m), qos.DRIVER_FEEDBACK_BUFFERED)
+            chunks = b.node.create_publisher(ActionChunk, "action_chunk", qos.COMMANDS)
             deadline = time.monotonic() + 60
             while (len(commands) < 50 or chunks.get_subscription_count() < 2) and time.monotonic() < deadline:
                 b.spin_for(0.1)

@@ -19,10 +19,10 @@ class _BridgeProbe:
     def __init__(self, parameters: dict, log_dir: str, consume: bool):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.qos import qos_profile_sensor_data
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Image, JointState
 
+        from ssm_vla_policy import qos
         from ssm_vla_policy.ament import find_executable
 
         args = [str(find_executable("piper_sim_bridge", "sim_bridge")), "--ros-args"]
@@ -42,12 +42,12 @@ class _BridgeProbe:
         self.states: list[tuple[float, JointState]] = []
         self.frames: list[float] = []
         self.on_state = lambda m: self.states.append((time.monotonic(), m))
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, 10)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.STATUS)
         if consume:  # a consumer of the 200 Hz streams, as camera ingest and the executor will be
-            self.node.create_subscription(Clock, "/clock", self._on_clock, 50)
-            self.node.create_subscription(JointState, "joint_states_single", lambda m: self.on_state(m), 50)
+            self.node.create_subscription(Clock, "/clock", self._on_clock, qos.STATUS_BUFFERED)
+            self.node.create_subscription(JointState, "joint_states_single", lambda m: self.on_state(m), qos.DRIVER_FEEDBACK_BUFFERED)
             self.node.create_subscription(Image, "cameras/scene/color/image_raw",
-                                          lambda m: self.frames.append(time.monotonic()), qos_profile_sensor_data)
+                                          lambda m: self.frames.append(time.monotonic()), qos.SENSOR_DATA)
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
@@ -114,7 +114,9 @@ def _answer_every_tick(probe: _BridgeProbe):
     """Be the executor lock-step waits for: answer each joint state with a hold command of its stamp."""
     from sensor_msgs.msg import JointState
 
-    publisher = probe.node.create_publisher(JointState, "joint_ctrl_single", 50)
+    from ssm_vla_policy import qos
+
+    publisher = probe.node.create_publisher(JointState, "joint_ctrl_single", qos.COMMANDS)
 
     def answer(state: JointState) -> None:
         probe.states.append((time.monotonic(), state))
@@ -129,7 +131,9 @@ def _command_latency_ms(probe: _BridgeProbe, trials: int) -> list[float]:
     """Wall time from publishing a joint1 step to the step showing in joint_states_single."""
     from sensor_msgs.msg import JointState
 
-    publisher = probe.node.create_publisher(JointState, "joint_ctrl_single", 10)
+    from ssm_vla_policy import qos
+
+    publisher = probe.node.create_publisher(JointState, "joint_ctrl_single", qos.COMMANDS)
     probe.spin_for(1.0)
     latencies = []
     for trial in range(trials):

@@ -40,7 +40,7 @@ MATCH_TIMEOUT_S = 30.0  # the publisher's wait for camera_ingest's subscriptions
 def _publisher(duration_s: float, out: str) -> None:
     import numpy as np
     import rclpy
-    from rclpy.qos import qos_profile_sensor_data
+    from ssm_vla_policy import qos
     from sensor_msgs.msg import CameraInfo, Image, JointState
 
     from ssm_vla.interface import CAMERA_NAMES, DRIVER, DRIVER_JOINT_NAMES, camera_topic
@@ -51,7 +51,7 @@ def _publisher(duration_s: float, out: str) -> None:
     rclpy.init()
     node = rclpy.create_node("bench_transport_cameras")
     rng = np.random.default_rng(0)
-    state_pub = node.create_publisher(JointState, DRIVER.joint_states, 50)
+    state_pub = node.create_publisher(JointState, DRIVER.joint_states, qos.DRIVER_FEEDBACK)
     state = JointState(name=list(DRIVER_JOINT_NAMES), position=[0.0] * 6 + [0.02])
     cameras = []
     for name in CAMERA_NAMES:  # the message bodies are built once; only the stamps change
@@ -63,7 +63,7 @@ def _publisher(duration_s: float, out: str) -> None:
                           p=[600.0, 0, 319.5, 0, 0, 600.0, 239.5, 0, 0, 0, 1, 0])
         for msg in (rgb, depth, info):
             msg.header.frame_id = f"{name}_camera_optical_frame"
-        pubs = [node.create_publisher(type(m), camera_topic(name, s), qos_profile_sensor_data)
+        pubs = [node.create_publisher(type(m), camera_topic(name, s), qos.SENSOR_DATA)
                 for m, s in ((info, "rgb_info"), (rgb, "rgb"), (depth, "depth"))]
         cameras.append(list(zip(pubs, (info, rgb, depth), strict=True)))
 
@@ -109,6 +109,7 @@ def _subscriber(duration_s: float, out: str) -> None:
     from rclpy.executors import ExternalShutdownException
 
     from ssm_vla_msgs.msg import Observation
+    from ssm_vla_policy import qos
     from ssm_vla_policy.node_runtime import to_seconds
     from ssm_vla_policy.transport import keep_large_buffers_in_heap
 
@@ -123,7 +124,7 @@ def _subscriber(duration_s: float, out: str) -> None:
         sizes = [(c.rgb.height, c.rgb.width, c.depth.height, c.depth.width) for c in msg.cameras]
         records.append({"arrived": arrived, "camera_stamp": camera, "skew_s": msg.sync_skew_s, "sizes": sizes})
 
-    node.create_subscription(Observation, "observation", on_observation, 5)
+    node.create_subscription(Observation, "observation", on_observation, qos.OBSERVATIONS)
     deadline = time.monotonic() + duration_s
     with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):  # SIGINT: the run is over
         while time.monotonic() < deadline and rclpy.ok():

@@ -17,6 +17,7 @@ from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ssm_vla.interface import DRIVER
+from ssm_vla_policy import qos
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     node = rclpy.create_node("ssm_vla_bench_driver_side")
     arrivals: list[float] = []
-    node.create_subscription(JointState, DRIVER.joint_command, lambda _: arrivals.append(time.monotonic()), 50)
+    node.create_subscription(JointState, DRIVER.joint_command, lambda _: arrivals.append(time.monotonic()), qos.DRIVER_FEEDBACK_BUFFERED)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -17,7 +17,6 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header, String
 
@@ -34,6 +33,7 @@ from ssm_vla.interface import (
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import CameraFrame, Observation
 from ssm_vla_msgs.srv import SetInstruction
+from ssm_vla_policy import qos
 from ssm_vla_policy.node_runtime import (
     ERROR,
     OK,
@@ -115,22 +115,22 @@ class CameraIngestNode(Node):
         self._error: tuple[float, str] | None = None  # (monotonic time, message) of the newest refusal/error
         self._logged_problems: tuple[str, ...] = ()
 
-        self._obs_pub = self.create_publisher(Observation, STACK.observation, 5)
+        self._obs_pub = self.create_publisher(Observation, STACK.observation, qos.OBSERVATIONS)
         self._viewer_pubs = {
-            c: tuple(self.create_publisher(t, observation_topic(c, s), qos_profile_sensor_data)
+            c: tuple(self.create_publisher(t, observation_topic(c, s), qos.SENSOR_DATA)
                      for t, s in ((Image, "rgb"), (Image, "depth"), (CameraInfo, "rgb_info")))
             for c in config.cameras} if config.publish_viewer_images else {}
         # The joint state first: of messages ready together, rclpy's executor takes the older
         # subscription's first, so a frame set usually finds its tick's state already there.
         self._state_monitor = StreamMonitor(window=200)
-        self.create_subscription(JointState, DRIVER.joint_states, self._on_state, 50)
+        self.create_subscription(JointState, DRIVER.joint_states, self._on_state, qos.DRIVER_FEEDBACK_BUFFERED)
         self._captures = []
         if config.source == "topics":
             for camera in config.cameras:
                 self._subscribe(camera)
         else:
             self._open_devices()
-        self.create_subscription(String, STACK.instruction, lambda m: self._set_instruction(m.data), 10)
+        self.create_subscription(String, STACK.instruction, lambda m: self._set_instruction(m.data), qos.STATUS)
         self.create_service(SetInstruction, STACK.set_instruction_service, self._on_set_instruction)
         # On the steady clock: in lock-step simulation sim time stands still until we publish.
         self.create_timer(CHECK_PERIOD_S, self._check, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -147,9 +147,9 @@ class CameraIngestNode(Node):
             monitor = self._monitors[camera][stream] = StreamMonitor()
             self.create_subscription(
                 Image, topic, lambda msg, c=camera, a=add, m=monitor: self._on_image(c, a, m, msg),
-                qos_profile_sensor_data)
+                qos.SENSOR_DATA)
         self.create_subscription(CameraInfo, camera_topic(camera, "rgb_info"),
-                                 lambda msg, c=camera: self._infos.__setitem__(c, msg), qos_profile_sensor_data)
+                                 lambda msg, c=camera: self._infos.__setitem__(c, msg), qos.SENSOR_DATA)
 
     def _open_devices(self) -> None:
         from ssm_vla_policy.observation.capture import CaptureThread

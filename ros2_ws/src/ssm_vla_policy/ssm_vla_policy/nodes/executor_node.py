@@ -14,7 +14,6 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, Header
 from std_srvs.srv import Trigger
@@ -24,6 +23,7 @@ from ssm_vla.config import ConfigError, from_mapping
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
+from ssm_vla_policy import qos
 from ssm_vla_policy.execution.chunks import Chunk
 from ssm_vla_policy.execution.control_loop import ControlLoop
 from ssm_vla_policy.execution.executor_core import SLOWEST_COMMAND_PERIOD_S, ExecutorConfig, ExecutorCore, State
@@ -46,7 +46,6 @@ from ssm_vla_policy.node_runtime import (
 
 DESCRIPTION = "Piper trajectory executor: action chunks in, jerk-limited, safety-checked joint commands out."
 SPEED_PERCENT = 100.0  # the driver's MOVE J speed; targets are streamed densely, so full speed
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class ExecutorNode(Node):
@@ -123,16 +122,16 @@ class ExecutorNode(Node):
         self._auto_enable = declare(self, "auto_enable", False,
                                     "Enable the driver once, when its joint states arrive and it listens on "
                                     f"{DRIVER.enable} (sim; on a real arm, enable it by hand).")
-        self._command_pub = self.create_publisher(JointState, DRIVER.joint_command, 10)
+        self._command_pub = self.create_publisher(JointState, DRIVER.joint_command, qos.COMMANDS)
         # Latched (transient local): the one enable is sent when the driver listens, and a tool that joins
         # later (a recorder, a test) still learns that it was; the driver's volatile subscription is compatible.
-        self._enable_pub = self.create_publisher(Bool, DRIVER.enable, LATCHED)
-        self._plan_pub = self.create_publisher(JointTrajectory, STACK.planned_trajectory, 10)
+        self._enable_pub = self.create_publisher(Bool, DRIVER.enable, qos.LATCHED)
+        self._plan_pub = self.create_publisher(JointTrajectory, STACK.planned_trajectory, qos.STATUS)
         # One per chunk received, stamped with it: a lock-step sim waits for it before the chunk is due.
-        self._receipt_pub = self.create_publisher(Header, STACK.chunk_receipts, 10)
-        self.create_subscription(JointState, DRIVER.joint_states, self._on_state, 10)
-        self.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, 10)
-        self.create_subscription(PiperStatusMsg, DRIVER.arm_status, self._on_arm_status, 10)
+        self._receipt_pub = self.create_publisher(Header, STACK.chunk_receipts, qos.COMMANDS)
+        self.create_subscription(JointState, DRIVER.joint_states, self._on_state, qos.DRIVER_FEEDBACK)
+        self.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, qos.COMMANDS)
+        self.create_subscription(PiperStatusMsg, DRIVER.arm_status, self._on_arm_status, qos.DRIVER_FEEDBACK)
         self._arm_status: ArmStatus | None = None
         self._arm_status_at: float | None = None  # monotonic time of the newest arm_status
         self.create_service(Trigger, STACK.estop_service, self._on_estop)

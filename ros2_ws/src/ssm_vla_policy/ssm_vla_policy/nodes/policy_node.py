@@ -35,6 +35,7 @@ from ssm_vla.interface import CAMERA_NAMES, STACK
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, LatentPlan, Observation, PolicyStatus, StageTiming
 from ssm_vla_msgs.srv import SetInstruction
+from ssm_vla_policy import qos
 from ssm_vla_policy.chunk_messages import chunk_message
 from ssm_vla_policy.execution.safety import WorkspaceBox
 from ssm_vla_policy.inference.observations import ObservationError, frame_from_observation, stamp_ns
@@ -160,13 +161,13 @@ class PolicyNode(Node):
         self._schedule = ReplanSchedule(1)
         self._slot: NewestSlot[_Job] = NewestSlot()
 
-        self._chunk_pub = self.create_publisher(ActionChunk, STACK.action_chunk, 10)
-        self._plan_pub = self.create_publisher(LatentPlan, STACK.latent_plan, 10)
-        self._status_pub = self.create_publisher(PolicyStatus, STACK.policy_status, 10)
+        self._chunk_pub = self.create_publisher(ActionChunk, STACK.action_chunk, qos.COMMANDS)
+        self._plan_pub = self.create_publisher(LatentPlan, STACK.latent_plan, qos.STATUS)
+        self._status_pub = self.create_publisher(PolicyStatus, STACK.policy_status, qos.STATUS)
         self._cot_pubs = None
         if self._publish_visual_cot:
-            self._cot_pubs = (self.create_publisher(Image, STACK.visual_cot_rgb, 2),
-                              self.create_publisher(Image, STACK.visual_cot_depth, 2))
+            self._cot_pubs = (self.create_publisher(Image, STACK.visual_cot_rgb, qos.STATUS),
+                              self.create_publisher(Image, STACK.visual_cot_depth, qos.STATUS))
 
         if self._checkpoint:
             self._state, self._message = PolicyStatus.STATE_LOADING, f"loading {self._checkpoint}"
@@ -175,11 +176,11 @@ class PolicyNode(Node):
             self._state, self._message = PolicyStatus.STATE_IDLE, "no checkpoint given: publishing no actions"
             self.get_logger().info(self._message)
 
-        self.create_subscription(Observation, STACK.observation, self._on_observation, 1)
-        self.create_subscription(String, STACK.instruction, self._on_instruction_topic, 10)
-        self.create_subscription(EpisodeStatus, STACK.episode_status, self._on_episode_status, 10)
+        self.create_subscription(Observation, STACK.observation, self._on_observation, qos.NEWEST_OBSERVATION)
+        self.create_subscription(String, STACK.instruction, self._on_instruction_topic, qos.STATUS)
+        self.create_subscription(EpisodeStatus, STACK.episode_status, self._on_episode_status, qos.STATUS)
         if self._latency_s > 0:
-            self.create_subscription(Clock, "/clock", self._on_clock, 10)
+            self.create_subscription(Clock, "/clock", self._on_clock, qos.STATUS)
         self.create_service(SetInstruction, STACK.set_instruction_service, self._on_set_instruction)
         self.create_service(SetBool, STACK.pause_policy_service, self._on_pause)
         self.create_timer(status_period, self._publish_status)
