@@ -305,19 +305,23 @@ class ExecutorNode(Node):
         return response
 
     def _on_home(self, request, response):
-        if self._core.safety.estop.active:
-            response.success, response.message = False, "e-stop active: release it first"
-        elif self._core.firmware.severity is Severity.HOLD:
-            response.success, response.message = False, f"firmware: {self._core.firmware.reason}"
-        elif self._core.measured() is None:
-            response.success, response.message = False, "no joint state yet"
-        else:
-            with self._core_lock:
+        with self._core_lock:  # the checks and the move see one state: the control thread cannot cut between
+            if self._core.safety.estop.active:
+                response.success, response.message = False, "e-stop active: release it first"
+            elif self._core.firmware.severity is Severity.HOLD:
+                response.success, response.message = False, f"firmware: {self._core.firmware.reason}"
+            elif self._core.measured() is None:
+                response.success, response.message = False, "no joint state yet"
+            else:
                 self._core.go_home(self._now())
-            response.success, response.message = True, "going home"
+                response.success, response.message = True, "going home"
         return response
 
     def _collect_diagnostics(self):
+        with self._core_lock:  # one consistent snapshot of the counters and states the control thread changes
+            return self._diagnostics_locked()
+
+    def _diagnostics_locked(self):
         core, now = self._core, self._now()
         counters = core.counters
         state = self._last.state if self._last else State.WAITING_FOR_STATE
