@@ -11,6 +11,7 @@ import pytest
 
 from ssm_vla_policy.ament import find_executable
 from ssm_vla_policy.graph import GraphOptions, build_graph, parameters_document, ros_arguments
+from ssm_vla_policy.launcher import cell_params_file
 
 LAUNCH_FILE = Path(__file__).resolve().parents[1] / "ros2_ws/src/ssm_vla_policy/launch/ssm_vla.launch.py"
 
@@ -197,7 +198,8 @@ def test_launch_file_starts_exactly_the_graph_with_its_options(launch_stubs):
     expected = build_graph(GraphOptions(profile="robot", stock_driver_launch=True, checkpoint="/ckpt"))
     assert [(n.kwargs["package"], n.kwargs["executable"], n.kwargs["name"]) for n in nodes] == [
         (s.package, s.executable, s.name) for s in expected.nodes]
-    assert [n.kwargs["parameters"] for n in nodes] == [[s.parameters] for s in expected.nodes]
+    cell = str(cell_params_file(expected))  # the robot cell's file first, so the graph's own parameters win
+    assert [n.kwargs["parameters"] for n in nodes] == [[cell, s.parameters] for s in expected.nodes]
     assert [n.kwargs["remappings"] for n in nodes] == [list(s.remappings) for s in expected.nodes]
     assert all(n.kwargs["on_exit"] is not None for n in nodes)  # every node is required
 
@@ -216,4 +218,4 @@ def test_launch_file_passes_an_integer_option_as_an_integer(launch_stubs):
     context["camera_size"] = "128"
     nodes = description[-1].kwargs["function"](context)
     ingest = next(n for n in nodes if n.kwargs["name"] == "camera_ingest")
-    assert ingest.kwargs["parameters"][0]["output_width"] == 128
+    assert ingest.kwargs["parameters"][-1]["output_width"] == 128

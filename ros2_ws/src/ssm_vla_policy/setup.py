@@ -12,7 +12,7 @@ setup(
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
-        (f"share/{PACKAGE}/config", glob("config/*.xml")),
+        (f"share/{PACKAGE}/config", glob("config/*.xml") + glob("config/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

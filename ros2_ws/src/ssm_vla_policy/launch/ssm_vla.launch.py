@@ -14,6 +14,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from ssm_vla_policy.graph import GraphOptions, build_graph
+from ssm_vla_policy.launcher import cell_params_file
 
 
 def _text(value) -> str:
@@ -38,12 +39,13 @@ def _nodes(context):
         f.name: _parse(f, LaunchConfiguration(f.name).perform(context)) for f in dataclasses.fields(GraphOptions)
     }
     graph = build_graph(GraphOptions(**values))
+    cell = cell_params_file(graph)  # first: the graph's own parameters win
     return [
         Node(
             package=spec.package,
             executable=spec.executable,
             name=spec.name,
-            parameters=[dict(spec.parameters)],
+            parameters=([str(cell)] if cell else []) + [dict(spec.parameters)],
             remappings=list(spec.remappings),
             output="screen",
             on_exit=Shutdown(reason=f"required node {spec.name} exited") if spec.required else None,

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix, get_package_share_directory
 
 
 def ensure_ament_prefix_path(environ: dict[str, str] | None = None) -> str:
@@ -34,4 +34,17 @@ def find_executable(package: str, executable: str) -> Path:
     path = Path(prefix) / "lib" / package / executable
     if not (path.is_file() and os.access(path, os.X_OK)):
         raise LookupError(f"{package} has no executable {executable!r} at {path}: rebuild with `make setup`")
+    return path
+
+
+def find_config(package: str, name: str) -> Path:
+    """Path of `<share>/<package>/config/<name>`, a file the package installs."""
+    ensure_ament_prefix_path()
+    try:
+        path = Path(get_package_share_directory(package)) / "config" / name
+    except PackageNotFoundError:
+        raise LookupError(f"ROS package {package!r} is not on AMENT_PREFIX_PATH ({os.environ['AMENT_PREFIX_PATH']}): "
+                          "run `make setup`, or source the workspace's install/setup.bash") from None
+    if not path.is_file():
+        raise LookupError(f"{package} installs no config file {name!r} (looked for {path}): rebuild with `make setup`")
     return path

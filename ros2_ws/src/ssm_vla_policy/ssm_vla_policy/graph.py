@@ -13,6 +13,7 @@ from typing import Any
 from ssm_vla.interface import DRIVER, DRIVER_PERIOD_S
 
 PROFILES = ("sim", "robot")
+SHIPPED_CELL_PARAMS = "robot.yaml"  # in the package's config/ directory
 ROBOT_CONTROL_PRIORITY = 50
 LOCKSTEP_STATE_SLOP_S = 1e-6  # stamps round-trip through integer nanoseconds  # SCHED_FIFO of the executor's control thread on the robot (if the system allows)
 
@@ -35,6 +36,9 @@ class NodeSpec:
 class Graph:
     profile: str
     nodes: tuple[NodeSpec, ...]
+    # The robot cell's params file (workspace box, speed, cameras), passed to every node before the graph's own
+    # parameters; a bare name is a file in ssm_vla_policy's installed config/ directory. "": none.
+    cell_params: str = ""
 
     def node(self, name: str) -> NodeSpec:
         for spec in self.nodes:
@@ -80,6 +84,9 @@ class GraphOptions:
     # the flow head's starting noise: "zero" (11/20 against 3/20 sampled on variant B's tuning seeds) or "sampled"
     flow_noise: str = "zero"
     policy_threads: int = 0  # torch threads of the policy; 0: torch's default
+    # the robot cell's params file (config/robot.yaml explains it); empty: the shipped robot.yaml for the robot
+    # profile, none for the sim (whose cell is the code's defaults, which robot.yaml ships)
+    cell_params: str = ""
 
 
 def build_graph(options: GraphOptions | None = None) -> Graph:
@@ -153,12 +160,16 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         if lockstep and options.checkpoint:
             policy["lockstep_latency_s"] = options.policy_latency_s
         nodes.append(NodeSpec("ssm_vla_policy", "policy_node", "policy", policy))
-    return Graph(options.profile, tuple(nodes))
+    cell = options.cell_params or (SHIPPED_CELL_PARAMS if options.profile == "robot" else "")
+    return Graph(options.profile, tuple(nodes), cell)
 
 
-def ros_arguments(spec: NodeSpec, params_file: str | None = None) -> list[str]:
-    """The `--ros-args ...` that give an executable the node's name, parameters and remappings."""
+def ros_arguments(spec: NodeSpec, params_file: str | None = None, cell_params: str | None = None) -> list[str]:
+    """The `--ros-args ...` that give an executable the node's name, parameters and remappings. The cell's
+    params file comes first: ROS applies params files in order, so the graph's own parameters win."""
     args = ["--ros-args", "-r", f"__node:={spec.name}"]
+    if cell_params:
+        args += ["--params-file", cell_params]
     if params_file is not None and spec.parameters:
         args += ["--params-file", params_file]
     for source, target in spec.remappings:

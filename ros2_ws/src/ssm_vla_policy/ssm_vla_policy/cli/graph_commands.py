@@ -36,6 +36,8 @@ def _options(args: argparse.Namespace) -> GraphOptions:
 
 def describe_graph(graph: Graph) -> str:
     lines = [f"node graph '{graph.profile}' ({len(graph.nodes)} nodes, in start order):"]
+    if graph.cell_params:
+        lines.append(f"  cell params file  {graph.cell_params} (loaded first; the parameters below win)")
     for spec in graph.nodes:
         lines.append(f"  {spec.name:<18} ros2 run {spec.package} {spec.executable}")
         for key, value in spec.parameters.items():
@@ -52,12 +54,12 @@ def _graph_handler(args: argparse.Namespace) -> CommandResult:
 
 def _start(graph: Graph, run_dir: Path, duration_s: float | None):
     # Imported here: `graph` must work without a ROS graph.
-    from ssm_vla_policy.launcher import supervisor_for
+    from ssm_vla_policy.launcher import CellParamsError, supervisor_for
 
     try:
         supervisor = supervisor_for(graph, run_dir, echo=sys.stderr)
-    except LookupError as exc:
-        raise CliError(str(exc)) from None
+    except (LookupError, CellParamsError) as exc:
+        raise CliError(str(exc), exit_code=2) from None
     print(describe_graph(graph), file=sys.stderr)
     print(f"logs: {supervisor.log_dir}", file=sys.stderr)
     started = time.monotonic()
