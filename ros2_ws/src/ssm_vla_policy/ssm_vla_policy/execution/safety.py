@@ -363,6 +363,13 @@ class SafetyLayer:
         self.estop = EStop()
         self.chunk_watchdog = Watchdog("action_chunk", self.config.chunk_timeout_s)
         self.state_watchdog = Watchdog("joint_state", self.config.state_timeout_s)
+        # The bounds every rule checks, as arrays, for the one-pass test of a command that breaks none.
+        config, arm = self.config, self.description.arm
+        self._band_low = np.array([j.lower + config.joint_margin_rad for j in arm])
+        self._band_high = np.array([j.upper - config.joint_margin_rad for j in arm])
+        self._speed_limit = np.array([self.description.max_speed(j.name) for j in arm]) * config.velocity_scale
+        self._box_low = np.array([config.workspace.x[0], config.workspace.y[0], config.workspace.z_min])
+        self._box_high = np.array([config.workspace.x[1], config.workspace.y[1], config.workspace.z_max])
 
     @property
     def sends_commands(self) -> bool:
@@ -378,7 +385,42 @@ class SafetyLayer:
         previous_q2 may be None (no history yet): the acceleration rule is then skipped. Non-finite
         inputs return only the `finite` violations: no other rule can judge NaN, and `finite`
         latches the e-stop anyway.
+
+        Nearly every cycle breaks nothing, so one vectorised pass tests all the rules at once first; only a
+        command it cannot clear goes through the per-rule checks (`check_each_rule`), which say what is wrong.
+        The pass is conservative (it clears a subset of what the rules accept: never a command they refuse),
+        so the verdicts are the same (tests/test_safety_fast_path.py checks that on random commands).
         """
+        if self._clears(previous_q2, previous_q, q, gripper, dt, tcp_position, flagged):
+            return []
+        return self.check_each_rule(previous_q2, previous_q, q, gripper, dt, tcp_position, flagged)
+
+    def _clears(self, previous_q2, previous_q, q, gripper: float, dt: float, tcp_position,
+                flagged: Sequence[int]) -> bool:
+        """True when the command certainly breaks no rule. Each bound is the rule's own without its rounding
+        allowance, so float rounding can only make this pass refuse to clear (comparisons with NaN are False)."""
+        if flagged or previous_q2 is None or not (math.isfinite(dt) and dt > 0):
+            return False
+        try:
+            q, before, before2, tcp = (np.asarray(v, dtype=float) for v in (q, previous_q, previous_q2, tcp_position))
+            gripper = float(gripper)
+        except (TypeError, ValueError):  # not numbers: the per-rule checks raise the error that names them
+            return False
+        if not q.shape == before.shape == before2.shape == self._band_low.shape or tcp.shape != (3,):
+            return False  # the per-rule checks raise the error that names the shape
+        step = np.abs(q - before)
+        return bool(
+            np.all((self._band_low <= q) & (q <= self._band_high))
+            and 0.0 <= gripper <= self.description.gripper_max_opening
+            and np.all(step <= self._speed_limit * dt)
+            and np.all(step <= self.config.max_step_rad)
+            and np.all(np.abs(q - 2.0 * before + before2) <= FIRMWARE_MAX_JOINT_ACCELERATION * dt**2)
+            and np.all((self._box_low <= tcp) & (tcp <= self._box_high))
+        )
+
+    def check_each_rule(self, previous_q2, previous_q, q, gripper: float, dt: float, tcp_position,
+                        flagged: Sequence[int] = ()) -> list[Violation]:
+        """`check_command` rule by rule: every violation, with the detail that names the joint and the limit."""
         inputs = {
             "arm command": q,
             "gripper command": gripper,
