@@ -11,7 +11,7 @@ import subprocess
 import sys
 import time
 
-from ssm_vla_policy.cli.output import CliError
+from ssm_vla_policy.cli.output import CliError, require_simulator
 
 class _BridgeProbe:
     """Runs a sim_bridge process and watches it from a node of our own."""
@@ -157,6 +157,8 @@ def _command_latency_ms(probe: _BridgeProbe, trials: int) -> list[float]:
 
 def bench_sim(args: argparse.Namespace) -> dict:
     import tempfile
+
+    require_simulator("bench sim")
 
     log_dir = tempfile.mkdtemp(prefix="ssm-vla-bench-sim-")
     out: dict = {"logs": log_dir}

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from ssm_vla.action_space import ACTION_SPACES, DEFAULT_ACTION_SPACE
-from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla_policy.cli.output import CliError, CommandResult, require_simulator
 from ssm_vla_policy.graph import GraphOptions, build_graph
 
 EXPERT_PERIOD_S = 0.1  # the expert answers every camera frame (10 Hz), like a 10 Hz policy
@@ -43,6 +43,7 @@ def _all_tasks() -> list[str]:
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:
+    require_simulator("collect")
     if bool(args.task) == bool(args.all):
         raise CliError("say which tasks: --task NAME (repeatable) or --all", exit_code=2)
     if args.episodes < 1:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla_policy.cli.output import CliError, CommandResult, require_simulator
 from ssm_vla_policy.graph import GraphOptions, build_graph
 
 DEFAULT_SEED = 100_000  # far from every collection seed (A: 0.., B: 1000.., C: 2000..): no start seen in training
@@ -117,6 +117,7 @@ def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:
+    require_simulator("eval")
     from ssm_vla_policy.evaluation import EvalLimits, plan_chains
 
     if args.chains < 1 or args.chain_length < 1 or args.workers < 1:

@@ -46,6 +46,17 @@ class CommandResult:
 json_stdout = stdout_to_stderr
 
 
+def require_simulator(command: str) -> None:
+    """A one-line error (exit 2) for a command that needs the PyBullet stand-in when its package is absent: the
+    robot package installs and runs without it."""
+    try:
+        import piper_sim_bridge  # noqa: F401 (only whether it is there)
+    except ImportError as exc:
+        raise CliError(f"`ssm-vla {command}` needs the simulator package piper_sim_bridge, which is not installed "
+                       f"({exc}): build it (`make setup`, or colcon build it into your workspace)",
+                       exit_code=2) from None
+
+
 def machine() -> dict[str, Any]:
     """What a benchmark ran on, printed with its figures."""
     return {"cpus": os.cpu_count(), "machine": platform.machine(), "python": platform.python_version()}

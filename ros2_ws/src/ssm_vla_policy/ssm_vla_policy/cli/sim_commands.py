@@ -9,14 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla_policy.cli.output import CliError, CommandResult, require_simulator
 
 
 def _sim():
-    try:
-        from piper_sim_bridge import episodes, scripted, task_suite, world
-    except ImportError as exc:
-        raise CliError(f"the simulator package piper_sim_bridge is not installed ({exc}): run `make setup`") from None
+    require_simulator("check-tasks")
+    from piper_sim_bridge import episodes, scripted, task_suite, world
+
     return episodes, scripted, task_suite, world
 
 

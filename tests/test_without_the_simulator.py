@@ -1,0 +1,42 @@
+"""The robot package installs and runs without the simulator: with piper_sim_bridge hidden, the commands a robot
+needs work, and those that need the sim say so in one line."""
+
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+from conftest import VENV_BIN
+
+# Runs the CLI with every import of piper_sim_bridge failing, as on a robot where it was never built.
+HIDDEN = """
+import sys
+class NoSimulator:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "piper_sim_bridge":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+sys.meta_path.insert(0, NoSimulator())
+from ssm_vla_policy.cli.main import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def _without_simulator(*args: str, tmp_path) -> subprocess.CompletedProcess:
+    return subprocess.run([str(VENV_BIN / "python"), "-c", HIDDEN, *args], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+
+
+@pytest.mark.parametrize("args", [("doctor",), ("graph", "--profile", "robot"), ("dataset", "--help"),
+                                  ("train", "--help")])
+def test_what_a_robot_needs_works_without_the_simulator(args, tmp_path):
+    done = _without_simulator(*args, tmp_path=tmp_path)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
+@pytest.mark.parametrize("args", [("collect", "--all", "--episodes", "1", "--out", "bags"), ("eval", "--chains", "1"),
+                                  ("check-tasks",), ("bench", "sim")])
+def test_what_needs_the_simulator_says_so_in_one_line(args, tmp_path):
+    done = _without_simulator(*args, tmp_path=tmp_path)
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert "needs the simulator package piper_sim_bridge" in done.stderr and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
