@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from ament_index_python.packages import PackageNotFoundError, get_package_prefix, get_package_share_directory
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
 
 def ensure_ament_prefix_path(environ: dict[str, str] | None = None) -> str:
@@ -21,30 +21,28 @@ def ensure_ament_prefix_path(environ: dict[str, str] | None = None) -> str:
     return env["AMENT_PREFIX_PATH"]
 
 
-def find_executable(package: str, executable: str) -> Path:
-    """Path of `<prefix>/lib/<package>/<executable>`, as `ros2 run package executable` resolves it."""
+def _package_prefix(package: str) -> Path:
     ensure_ament_prefix_path()
     try:
-        prefix = get_package_prefix(package)
+        return Path(get_package_prefix(package))
     except PackageNotFoundError:
         raise LookupError(
             f"ROS package {package!r} is not on AMENT_PREFIX_PATH ({os.environ['AMENT_PREFIX_PATH']}): "
             "run `make setup`, or source the workspace's install/setup.bash"
         ) from None
-    path = Path(prefix) / "lib" / package / executable
+
+
+def find_executable(package: str, executable: str) -> Path:
+    """Path of `<prefix>/lib/<package>/<executable>`, as `ros2 run package executable` resolves it."""
+    path = _package_prefix(package) / "lib" / package / executable
     if not (path.is_file() and os.access(path, os.X_OK)):
         raise LookupError(f"{package} has no executable {executable!r} at {path}: rebuild with `make setup`")
     return path
 
 
 def find_config(package: str, name: str) -> Path:
-    """Path of `<share>/<package>/config/<name>`, a file the package installs."""
-    ensure_ament_prefix_path()
-    try:
-        path = Path(get_package_share_directory(package)) / "config" / name
-    except PackageNotFoundError:
-        raise LookupError(f"ROS package {package!r} is not on AMENT_PREFIX_PATH ({os.environ['AMENT_PREFIX_PATH']}): "
-                          "run `make setup`, or source the workspace's install/setup.bash") from None
+    """Path of `<prefix>/share/<package>/config/<name>`, a file the package installs."""
+    path = _package_prefix(package) / "share" / package / "config" / name
     if not path.is_file():
         raise LookupError(f"{package} installs no config file {name!r} (looked for {path}): rebuild with `make setup`")
     return path

@@ -33,9 +33,9 @@ def cell_params_file(graph: Graph) -> Path | None:
     if not isinstance(document, dict):
         raise CellParamsError(f"cell params {path}: expected node names mapping to ros__parameters, got "
                               f"{type(document).__name__}")
-    nodes = {spec.name for spec in graph.nodes} | {"/**"}
+    known = {spec.name for spec in graph.nodes} | {"**"}  # node names with or without the leading /
     for name, section in document.items():
-        if name.lstrip("/") not in {n.lstrip("/") for n in nodes}:
+        if str(name).lstrip("/") not in known:
             raise CellParamsError(f"cell params {path}: no node {name!r} in the {graph.profile} graph "
                                   f"(nodes: {', '.join(sorted(spec.name for spec in graph.nodes))}, or /**)")
         if not isinstance(section, dict) or not isinstance(section.get("ros__parameters"), dict):

@@ -368,8 +368,7 @@ class SafetyLayer:
         self._band_low = np.array([j.lower + config.joint_margin_rad for j in arm])
         self._band_high = np.array([j.upper - config.joint_margin_rad for j in arm])
         self._speed_limit = np.array([self.description.max_speed(j.name) for j in arm]) * config.velocity_scale
-        self._box_low = np.array([config.workspace.x[0], config.workspace.y[0], config.workspace.z_min])
-        self._box_high = np.array([config.workspace.x[1], config.workspace.y[1], config.workspace.z_max])
+        self._box_low, self._box_high = (np.array(side) for side in zip(*config.workspace.bounds().values()))
 
     @property
     def sends_commands(self) -> bool:
