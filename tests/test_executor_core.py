@@ -326,3 +326,32 @@ def test_a_gap_in_joint_states_restarts_from_the_measured_arm_and_drops_the_plan
     loop.run(0.2)
     assert loop.results[-1].state == State.IDLE  # the old chunk is gone
     np.testing.assert_allclose(loop.commands[-1], moved, atol=1e-9)
+
+
+def test_states_that_arrive_late_in_a_burst_with_no_gap_in_their_stamps_do_not_stop_a_moving_arm():
+    # The executor's callbacks were held up (a busy machine): the driver's states come in late, none missing. The
+    # plan goes on; stopping a moving arm in one command would ask for far more than its acceleration limit.
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0, state_timeout_s=0.5)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(0.5))
+    loop.run(0.2)
+    stamp = loop.now - loop.dt
+    late = loop.now + 0.08  # 80 ms after the last one: over the 50 ms a gap takes, under the watchdog here
+    for _ in range(16):  # the states of those 80 ms, each 5 ms after the one before
+        stamp += loop.dt
+        loop.core.on_joint_state(late, loop.arm, measured_at_s=stamp)
+    loop.now = late
+    loop.run(0.05)
+    assert loop.results[-1].state == State.TRACKING
+    steps = np.abs(np.diff(np.array(loop.commands[-20:])[:, 0]))
+    assert np.all(np.abs(np.diff(steps)) <= 5.0 * loop.dt**2 * 1.05)  # no stop in one command
+
+
+def test_a_gap_in_the_drivers_stamps_restarts_from_the_measured_arm():
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(0.5))
+    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now)
+    loop.core.on_joint_state(loop.now + loop.dt, loop.arm, measured_at_s=loop.now + 0.2)  # 40 ticks missing
+    loop.run(0.05)
+    assert loop.results[-1].state == State.IDLE  # the plan from before the gap is gone

@@ -134,3 +134,23 @@ def test_children_die_when_the_supervisor_is_killed(tmp_path, processes):
     while alive(child_pid) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not alive(child_pid)
+
+
+def test_a_restarted_process_is_killed_and_runs_again_with_a_log_of_its_own(tmp_path):
+    supervisor = Supervisor([ProcessSpec("node", python(POLITE), required=False)], tmp_path)
+    supervisor.start()
+    try:
+        old = supervisor.pids()["node"]
+        time.sleep(0.5)
+        new = supervisor.restart("node")
+        assert new != old and supervisor.pids()["node"] == new
+        time.sleep(0.5)
+        assert supervisor.alive() == {"node": True}
+        with pytest.raises(OSError):
+            os.kill(old, 0)  # the old one is gone
+        assert (tmp_path / "node.log").read_text().startswith("up")
+        assert (tmp_path / "node.1.log").read_text().startswith("up")
+        with pytest.raises(KeyError, match="no process"):
+            supervisor.restart("other")
+    finally:
+        supervisor.stop()

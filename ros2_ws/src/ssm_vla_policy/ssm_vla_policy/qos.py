@@ -22,6 +22,10 @@ DRIVER_FEEDBACK_BUFFERED = QoSProfile(depth=50, reliability=ReliabilityPolicy.RE
 # reliable, so nothing vanishes silently on the way to the driver.
 COMMANDS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
+# Commands and joint states for a monitor that must see every one (the fault runner's limit checks differentiate
+# the command stream: one lost command looks like a step twice as long): the last 2000, 10 s at 200 Hz.
+AUDIT = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+
 # One message that must reach a late joiner: the enable (sent once; the driver's volatile subscription is
 # compatible) and the like.
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)

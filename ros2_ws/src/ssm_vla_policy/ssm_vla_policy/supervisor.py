@@ -63,10 +63,10 @@ def _die_with_parent() -> None:
 
 
 class _Child:
-    def __init__(self, spec: ProcessSpec, log_dir: Path, echo: TextIO | None, tail_lines: int):
+    def __init__(self, spec: ProcessSpec, log_dir: Path, echo: TextIO | None, tail_lines: int, log_name: str = ""):
         self.spec = spec
         self.tail: deque[str] = deque(maxlen=tail_lines)
-        self.log_path = log_dir / f"{spec.name}.log"
+        self.log_path = log_dir / f"{log_name or spec.name}.log"
         self._echo = echo
         self._echo_lock = threading.Lock()
         self.proc = subprocess.Popen(
@@ -125,6 +125,7 @@ class Supervisor:
         self._stop_timeout_s = stop_timeout_s
         self._poll_s = poll_s
         self._children: list[_Child] = []
+        self._retired: list[_Child] = []  # children restarted since: their output is finished
         self._stop_requested = threading.Event()
 
     @property
@@ -134,6 +135,10 @@ class Supervisor:
     def pids(self) -> dict[str, int]:
         return {c.spec.name: c.proc.pid for c in self._children}
 
+    def alive(self) -> dict[str, bool]:
+        """Whether each process (the newest of a restarted one) is still running."""
+        return {c.spec.name: c.proc.poll() is None for c in self._children}
+
     def request_stop(self) -> None:
         """Ask `run()` to stop everything (safe from signal handlers and other threads)."""
         self._stop_requested.set()
@@ -142,6 +147,24 @@ class Supervisor:
         self._log_dir.mkdir(parents=True, exist_ok=True)
         for spec in self._specs:
             self._children.append(_Child(spec, self._log_dir, self._echo, self._tail_lines))
+
+    def restart(self, name: str) -> int:
+        """SIGKILL one child (as a crash would) and start it again with the same command; its new pid. Its log
+        goes on in a second file (`<name>.1.log`, ...). A required child should be marked not required by who
+        restarts it: `run()` stops everything when a required one ends."""
+        index = next((i for i, c in enumerate(self._children) if c.spec.name == name), None)
+        if index is None:
+            raise KeyError(f"no process {name!r}; running: {', '.join(c.spec.name for c in self._children)}")
+        old = self._children[index]
+        if old.proc.poll() is None:
+            old.proc.kill()
+            old.proc.wait(5.0)
+        old.finish_output()
+        generation = sum(1 for c in self._retired if c.spec.name == name) + 1
+        self._retired.append(old)
+        child = _Child(old.spec, self._log_dir, self._echo, self._tail_lines, f"{name}.{generation}")
+        self._children[index] = child
+        return child.proc.pid
 
     def stop(self) -> dict[str, int]:
         """SIGINT every running child (newest first), then SIGTERM, then SIGKILL stragglers."""

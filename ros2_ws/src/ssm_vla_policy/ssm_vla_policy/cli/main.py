@@ -12,6 +12,7 @@ from ssm_vla_policy.cli import (
     dataset_commands,
     doctor,
     eval_command,
+    faults_command,
     graph_commands,
     lam_commands,
     sim_commands,
@@ -21,7 +22,7 @@ from ssm_vla_policy.cli import (
 from ssm_vla_policy.cli.output import CliError, CommandResult, json_stdout, write_json
 
 _MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, train_commands,
-            lam_commands, vla_commands, eval_command)
+            lam_commands, vla_commands, eval_command, faults_command)
 
 
 def build_parser() -> argparse.ArgumentParser:

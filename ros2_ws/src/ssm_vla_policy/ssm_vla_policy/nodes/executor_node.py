@@ -191,8 +191,9 @@ class ExecutorNode(Node):
                 self._command_pub.publish(last)
             return
         self._last_state_stamp = stamp
+        measured_at = to_seconds(msg.header.stamp) if msg.header.stamp.sec or msg.header.stamp.nanosec else None
         with self._core_lock:
-            self._core.on_joint_state(now, positions)
+            self._core.on_joint_state(now, positions, measured_at)
         if self._pending_chunks:
             due, waiting = [], []
             for pending in self._pending_chunks:
@@ -255,7 +256,8 @@ class ExecutorNode(Node):
         with self._core_lock:
             reason = self._core.on_chunk(now, chunk)
         if reason:
-            self.get_logger().error(f"rejected action chunk, holding: {reason}")
+            # not "holding": the plan already under way goes on; the chunk watchdog holds if no good chunk follows
+            self.get_logger().error(f"rejected action chunk (the current plan goes on): {reason}")
             return
         self._publish_plan(msg.header.stamp)
 

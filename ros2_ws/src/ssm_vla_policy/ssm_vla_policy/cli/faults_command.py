@@ -1,0 +1,103 @@
+"""`ssm-vla faults`: inject faults into the running sim graph and check what the stack promises about them."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ssm_vla_policy.cli.output import CliError, CommandResult, require_simulator
+
+
+def _selected(args: argparse.Namespace):
+    from ssm_vla_policy.faults.scenarios import SCENARIOS, scenario
+
+    if args.all:
+        return list(SCENARIOS)
+    if args.quick:
+        return [s for s in SCENARIOS if s.quick]
+    if not args.scenario:
+        raise CliError("say which faults: --scenario NAME[,NAME...], --quick or --all (--list shows them)", 2)
+    try:
+        return [scenario(n.strip()) for n in ",".join(args.scenario).split(",") if n.strip()]
+    except KeyError as exc:
+        raise CliError(str(exc.args[0]), 2) from None
+
+
+def _listing() -> CommandResult:
+    from ssm_vla_policy.faults.scenarios import SCENARIOS
+
+    rows = {s.name: {"fault": s.fault, "policy": s.policy, "quick": s.quick, "promise": s.promise} for s in SCENARIOS}
+    text = "\n".join(f"{s.name:28s} {'quick ' if s.quick else '      '}{s.promise}" for s in SCENARIOS)
+    return CommandResult({"scenarios": rows}, text)
+
+
+def _handler(args: argparse.Namespace) -> CommandResult:
+    if args.list:
+        return _listing()
+    require_simulator("faults")
+    from ssm_vla_policy.cli.eval_command import policy_for_graph
+    from ssm_vla_policy.faults.report import write_report
+    from ssm_vla_policy.faults.runner import run_scenario
+
+    chosen = _selected(args)
+    model = args.policy != "expert"
+    checkpoint, camera_size = policy_for_graph(args.policy if model else args.checkpoint)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ssm-vla-faults-"))
+    results, started = {}, time.monotonic()
+    for i, chosen_scenario in enumerate(chosen, 1):
+        run = chosen_scenario if not model else _with_model(chosen_scenario)
+        print(f"[{i}/{len(chosen)}] {run.name}: {run.fault} ...", file=sys.stderr, flush=True)
+        result = run_scenario(run, out / run.name, str(checkpoint), camera_size, echo=sys.stderr if args.verbose
+                              else None)
+        results[run.name] = result
+        print(f"    {'PASS' if result.passed else 'FAIL'}: {result.observed}", file=sys.stderr, flush=True)
+    report = {"ok": all(r.passed for r in results.values()),
+              "scenarios": {name: r.as_json() for name, r in results.items()},
+              "passed": sum(r.passed for r in results.values()), "total": len(results),
+              "policy": "expert" if not model else str(checkpoint), "checkpoint_for_policy_faults": str(checkpoint),
+              "wall_s": round(time.monotonic() - started, 1), "logs": str(out)}
+    (out / "faults.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+    if args.report:
+        report["report"] = str(write_report(Path(args.report), results, out))
+    lines = [f"{'PASS' if r.passed else 'FAIL'}  {name:28s} {r.observed}" for name, r in results.items()]
+    lines.append(f"{report['passed']}/{report['total']} scenarios passed in {report['wall_s']:.0f} s; logs in {out}"
+                 + (f"; report {report['report']}" if args.report else ""))
+    return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
+
+
+def _with_model(scenario):
+    """A scenario run with the learned policy: the task's success is the policy's business, not the fault's, so
+    recovery means that the arm moves again after the fault."""
+    import dataclasses
+
+    expect = scenario.expect
+    if expect.episode_succeeds:
+        expect = dataclasses.replace(expect, episode_succeeds=False, moves_again_within_s=3.0)
+    return dataclasses.replace(scenario, policy="model", expect=expect)
+
+
+def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+    from ssm_vla.vla.pretrained import DEFAULT_POLICY
+
+    parser = subparsers.add_parser(
+        "faults", parents=[common], help="fault injection over the running sim graph (cameras, joint states, "
+                                         "chunks, processes)",
+        description="Start the sim graph per scenario, inject the fault while the arm moves, and check the "
+                    "command stream against the limits, the hold, the recovery and the diagnostics "
+                    "(docs/RELIABILITY.md).")
+    parser.add_argument("--scenario", action="append", help="scenario name(s), comma-separated; --list shows them")
+    parser.add_argument("--all", action="store_true", help="every scenario")
+    parser.add_argument("--quick", action="store_true", help="the quick subset `make test` runs")
+    parser.add_argument("--list", action="store_true", help="list the scenarios and their promises")
+    parser.add_argument("--policy", default="expert", help="'expert' (the bridge's scripted expert, default) or a "
+                                                           "checkpoint: the policy every scenario runs with")
+    parser.add_argument("--checkpoint", default=DEFAULT_POLICY, help="with --policy expert: the checkpoint of the "
+                        f"scenarios that need a policy process (default {DEFAULT_POLICY})")
+    parser.add_argument("--out", help="directory for faults.json and each scenario's logs (default: a new temp dir)")
+    parser.add_argument("--report", metavar="DIR", help="write faults.md (the table) and a plot per scenario")
+    parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
+    parser.set_defaults(handler=_handler)

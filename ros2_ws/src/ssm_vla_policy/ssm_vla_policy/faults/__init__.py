@@ -1,0 +1,1 @@
+"""Fault injection over the running graph: scenarios as data, an independent command-stream monitor,\nand the runner that starts the graph, injects each fault while the arm moves, and judges what happened."""

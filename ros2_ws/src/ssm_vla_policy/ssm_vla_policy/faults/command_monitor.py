@@ -1,0 +1,197 @@
+"""An independent check of the executor's output: the joint command stream against the Piper's limits.
+
+ROS-free. Commands (and the measured arm) are recorded as they arrive and checked afterwards, so the
+callbacks that record them stay cheap and a check can look at measurements that came just after a
+command.
+
+The executor plans its commands one command period apart, so the monitor differentiates over that
+nominal period, not over message stamps (a timer-driven executor on sim time stamps several commands
+with one /clock tick). Velocity is the first difference over the period, acceleration the second,
+jerk the third; each is compared with the limits the executor plans within (MotionLimits), times
+(1 + tolerance). Two things start the differences again:
+- a gap (no command for `gap_s` of wall time: the executor sent nothing, e.g. without fresh joint
+  states): the first command after it must be within one full-speed step of the last one before it,
+  or at the measured arm (the arm held there meanwhile, or something else moved it);
+- a jump to the measured arm (within a few full-speed steps of a measurement taken within
+  `measured_window_s` of the command): a hold where the arm is after something else moved it (a sim
+  reset, a push); it asks for no motion.
+A difference smaller than the driver's resolution (AgileX takes joint targets in 0.001 degree steps,
+the opening in 0.001 mm) is not motion it can carry out, and is not judged: a few-microradian settle of
+Ruckig's last sample otherwise reads as a large jerk over a 5 ms period.
+The gripper's derivatives are not checked at its end stops: the executor clips the opening there
+(Ruckig passes a waypoint at the stop with some velocity) and the fingers stop at the stop whatever
+is commanded.
+"""
+
+from __future__ import annotations
+
+from bisect import bisect_left, bisect_right
+from itertools import pairwise
+from dataclasses import dataclass, field
+
+import numpy as np
+from ssm_vla.robot.description import RobotDescription, load_description
+
+from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S, MotionLimits
+
+DRIVER_RESOLUTION = np.array([np.deg2rad(0.001)] * 6 + [1e-6])  # rad per arm joint, m of gripper opening
+AT_ARM_STEPS = 4  # how near (in full-speed steps) a jump must land to the measured arm to count as a hold there
+STILL_RAD = 1e-4  # a command within this of the previous one (every joint, rad; gripper m) is holding
+
+
+@dataclass(frozen=True)
+class LimitViolation:
+    time_s: float  # wall time the command arrived (the monitor's clock)
+    kind: str  # position | velocity | acceleration | jerk | jump_after_gap | non_finite | layout
+    joint: int  # 0..5 arm joints, 6 gripper; -1 for the whole command
+    value: float
+    limit: float
+
+    def __str__(self) -> str:
+        where = "command" if self.joint < 0 else ("gripper" if self.joint == 6 else f"joint{self.joint + 1}")
+        return f"{self.kind} of {where}: {self.value:.4g} > {self.limit:.4g}"
+
+
+@dataclass
+class Analysis:
+    violations: list[LimitViolation]
+    peak_ratio: dict[str, float]  # the largest fraction of each limit seen
+    holds_at_measured: int  # jumps to the measured arm
+
+
+@dataclass
+class CommandMonitor:
+    limits: MotionLimits
+    description: RobotDescription
+    period_s: float = CONTROL_PERIOD_S
+    tolerance: float = 0.05  # floating point and Ruckig's sampling; a real violation is far beyond it
+    gap_s: float = 0.03  # wall time without a command that counts as a gap (6 periods at 200 Hz)
+    position_tolerance_rad: float = 0.011  # the safety layer's limit_tolerance_rad, plus rounding
+    measured_window_s: float = 0.1
+    times: list[float] = field(default_factory=list)
+    commands: list[np.ndarray] = field(default_factory=list)
+    malformed: list[LimitViolation] = field(default_factory=list)
+    measured_times: list[float] = field(default_factory=list)
+    measured: list[np.ndarray] = field(default_factory=list)
+
+    @classmethod
+    def for_piper(cls, velocity_scale: float = 1.0, acceleration_scale: float = 1.0,
+                  period_s: float = CONTROL_PERIOD_S) -> CommandMonitor:
+        description = load_description()
+        return cls(MotionLimits.for_piper(description, velocity_scale, acceleration_scale), description, period_s)
+
+    # -- recording (cheap: called from callbacks) ------------------------------------------------------
+    def add(self, time_s: float, command) -> None:
+        """One joint command as sent (joint1..6 rad, gripper opening m), received at wall time time_s."""
+        q = np.asarray(command, dtype=float)
+        if q.shape != (7,):
+            self.malformed.append(LimitViolation(time_s, "layout", -1, float(q.size), 7.0))
+        elif not np.all(np.isfinite(q)):
+            self.malformed.append(LimitViolation(time_s, "non_finite", -1, float("nan"), 0.0))
+        else:  # commands first: a reader on another thread bisects `times` and then indexes `commands`
+            self.commands.append(q)
+            self.times.append(time_s)
+
+    def add_measured(self, time_s: float, positions) -> None:
+        """The measured arm (joint1..6 rad, gripper m) at wall time time_s."""
+        self.measured.append(np.asarray(positions, dtype=float)[:7])
+        self.measured_times.append(time_s)
+
+    # -- the checks ------------------------------------------------------------------------------------
+    def full_speed_steps(self) -> np.ndarray:
+        """The most one command may move each DoF (its full speed for one period, with the tolerance)."""
+        return self.limits.max_velocity * self.period_s * (1 + self.tolerance)
+
+    def _at_arm(self, time_s: float, q: np.ndarray, steps: np.ndarray) -> bool:
+        lo = bisect_left(self.measured_times, time_s - self.measured_window_s)
+        hi = bisect_right(self.measured_times, time_s + self.measured_window_s)
+        return any(np.all(np.abs(q - m) <= AT_ARM_STEPS * steps) for m in self.measured[lo:hi])
+
+    def analyse(self) -> Analysis:
+        violations = list(self.malformed)
+        peak = {"velocity": 0.0, "acceleration": 0.0, "jerk": 0.0}
+        steps = self.full_speed_steps()
+        holds = 0
+        run: list[np.ndarray] = []  # commands since the differences last started again, newest last
+        previous_t = None
+        for t, q in zip(self.times, self.commands):
+            violations += self._position(t, q)
+            excess = np.abs(q - run[-1]) / steps if run else np.zeros(7)
+            jump = bool(np.any(excess > 1.0))
+            if previous_t is not None and t - previous_t > self.gap_s:
+                if jump and not self._at_arm(t, q, steps):
+                    worst = int(np.argmax(excess))
+                    violations.append(LimitViolation(t, "jump_after_gap", worst, float(abs(q[worst] - run[-1][worst])),
+                                                     float(steps[worst])))
+                run = []
+            elif jump and self._at_arm(t, q, steps):
+                run = []
+                holds += 1
+            run = [*run[-3:], q]
+            violations += self._derivatives(t, run, peak)
+            previous_t = t
+        return Analysis(violations, peak, holds)
+
+    def _position(self, time_s: float, q: np.ndarray) -> list[LimitViolation]:
+        out = []
+        for i, joint in enumerate(self.description.arm):
+            if max(joint.lower - q[i], q[i] - joint.upper) > self.position_tolerance_rad:
+                out.append(LimitViolation(time_s, "position", i, float(q[i]),
+                                          joint.upper if q[i] > joint.upper else joint.lower))
+        if not -1e-6 <= q[6] <= self.description.gripper_max_opening + 1e-6:
+            out.append(LimitViolation(time_s, "position", 6, float(q[6]), self.description.gripper_max_opening))
+        return out
+
+    def _derivatives(self, time_s: float, run: list[np.ndarray], peak: dict[str, float]) -> list[LimitViolation]:
+        opening = self.description.gripper_max_opening
+        at_stop = any(q[6] <= 1e-9 or q[6] >= opening - 1e-9 for q in run)
+        out = []
+        checks = (("velocity", 1, self.limits.max_velocity), ("acceleration", 2, self.limits.max_acceleration),
+                  ("jerk", 3, self.limits.max_jerk))
+        for kind, order, limit in checks:
+            if len(run) <= order:
+                break
+            difference = np.abs(np.diff(np.array(run[-order - 1:]), n=order, axis=0)[0])
+            difference[difference < DRIVER_RESOLUTION] = 0.0
+            value = difference / self.period_s**order
+            if at_stop:
+                value[6] = 0.0
+            ratio = value / limit
+            worst = int(np.argmax(ratio))
+            peak[kind] = max(peak[kind], float(ratio[worst]))
+            if ratio[worst] > 1 + self.tolerance:
+                out.append(LimitViolation(time_s, kind, worst, float(value[worst]), float(limit[worst])))
+        return out
+
+    # -- what happened when (from the raw stream; cheap enough to ask during a run) ---------------------
+    def moving_at(self, time_s: float) -> bool:
+        """Whether the last two commands before time_s differ (the arm was being driven)."""
+        i = bisect_right(self.times, time_s)
+        return i >= 2 and float(np.max(np.abs(self.commands[i - 1] - self.commands[i - 2]))) > STILL_RAD
+
+    def held_from(self, after_s: float, until_s: float, still_for_s: float = 0.1) -> float | None:
+        """The first wall time >= after_s from which the stream holds (commands still, or none at all) up to
+        until_s, if that hold lasts at least still_for_s; None otherwise."""
+        lo, hi = bisect_left(self.times, after_s), bisect_right(self.times, until_s)
+        last_q = self.commands[lo - 1] if lo > 0 else None
+        start: float | None = after_s
+        for t, q in zip(self.times[lo:hi], self.commands[lo:hi]):
+            if last_q is not None and float(np.max(np.abs(q - last_q))) > STILL_RAD:
+                start = None  # moved: a hold (if any) starts later
+            elif start is None:
+                start = t
+            last_q = q
+        if start is None and hi > lo and until_s - self.times[hi - 1] >= still_for_s:
+            start = self.times[hi - 1]  # the stream stopped while moving: the driver holds the last target
+        if start is None:
+            return None
+        return start if until_s - start >= still_for_s else None
+
+    def moved_between(self, start_s: float, end_s: float) -> bool:
+        """Whether any two consecutive commands in [start_s, end_s] differ (the arm was driven)."""
+        lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)
+        span = self.commands[lo:hi]
+        return any(float(np.max(np.abs(b - a))) > STILL_RAD for a, b in pairwise(span))
+
+    def commands_between(self, start_s: float, end_s: float) -> int:
+        return bisect_right(self.times, end_s) - bisect_left(self.times, start_s)

@@ -1,0 +1,285 @@
+"""Runs one fault scenario on the whole sim graph and judges it.
+
+Per scenario: the sim graph in real time (bridge, camera ingest, executor, and the bridge's expert or
+policy_node), the bridge's joint states and cameras relayed through the FaultInjector. An episode
+starts; once it has run `inject_after_s` of sim time the fault is injected, and cleared `duration_s`
+of wall time later; the run ends when the task is done or its time limit passes. Then the checks:
+the command stream within the limits (every scenario), no unexpected death, and the scenario's own
+`Expect`.
+
+Why real time and not lock-step: lock-step makes the sim wait for the graph, so a stopped stream
+stops the sim's clock with it and every watchdog with it; the faults a robot meets are faults in
+time. The promises are bounds (a hold within so many seconds, a task still done), not exact figures,
+so they hold on a slow machine too; the measured figures say how far inside the bounds a run was.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ssm_vla_policy.faults.command_monitor import CommandMonitor
+from ssm_vla_policy.faults.scenarios import Scenario
+from ssm_vla_policy.graph import Graph, GraphOptions, build_graph
+
+TIME_LIMIT_SIM_S = 20.0  # the expert needs at most 6.1 s of sim time for one task alone
+WALL_LIMIT_S = 150.0  # per scenario, start-up included
+SEED = 300_000  # a tuning seed on variant A's layout family; the faults do not depend on it
+EXECUTOR_CHUNKS = "executor: chunks"
+EXECUTOR_MOTION = "executor: motion"
+
+
+@dataclass
+class ScenarioResult:
+    name: str
+    passed: bool
+    promise: str
+    observed: str
+    checks: dict[str, bool] = field(default_factory=dict)
+    figures: dict = field(default_factory=dict)
+    # for the report's plot: wall times (s, from the first command), the commands, the fault's window
+    trace: dict = field(default_factory=dict, repr=False)
+
+    def as_json(self) -> dict:
+        return {"pass": self.passed, "promise": self.promise, "observed": self.observed, "checks": self.checks,
+                "figures": self.figures}
+
+
+def fault_graph(scenario: Scenario, checkpoint: str = "", camera_size: int = 0) -> Graph:
+    """The sim graph for `scenario`: real time, the bridge's streams through the injector, the targeted node
+    not required (its death is the fault, not the end of the run)."""
+    from ssm_vla_policy.faults.injection import proxy_remappings
+
+    model = scenario.policy == "model"
+    options = GraphOptions(profile="sim", timing_mode="realtime", scene_variant="A", expert_policy=not model,
+                           checkpoint=checkpoint if model else "", camera_size=camera_size,
+                           instruction_from_episode=model)
+    graph = build_graph(options)
+    nodes = []
+    for spec in graph.nodes:
+        if spec.package == "piper_sim_bridge":
+            spec = dataclasses.replace(spec, remappings=spec.remappings + proxy_remappings(scenario.relayed))
+        if spec.name == scenario.target:
+            spec = dataclasses.replace(spec, required=False)
+        nodes.append(spec)
+    return dataclasses.replace(graph, nodes=tuple(nodes))
+
+
+@dataclass
+class _Run:
+    """What the operator thread saw, for the judge."""
+
+    injected_at: float | None = None  # wall (monotonic) s
+    cleared_at: float | None = None
+    moving_at_injection: bool = False
+    ended_at: float | None = None
+    success: bool = False
+    sim_s: float = 0.0
+    error: str = ""
+    rejected_before: int = 0
+    rejected_after: int = 0
+    last_rejection: str = ""
+    motion_states: list[tuple[float, str]] = field(default_factory=list)  # (wall s, executor motion message)
+    reset_at: float | None = None  # sim_reset: when the arm jumped
+    measured_after_reset: np.ndarray | None = None
+    executor_restarted: bool = False
+    node_exits: list[str] = field(default_factory=list)
+
+
+def run_scenario(scenario: Scenario, run_dir: Path, checkpoint: str = "", camera_size: int = 0,
+                 domain_id: int | None = None, echo=None) -> ScenarioResult:
+    from ssm_vla_policy.faults.injection import FaultInjector
+    from ssm_vla_policy.launcher import process_specs
+    from ssm_vla_policy.supervisor import Supervisor
+    from ssm_vla_policy.transport import use_large_message_profile
+
+    use_large_message_profile()  # the injector relays camera frames: the same transport as the graph's
+    graph = fault_graph(scenario, checkpoint, camera_size)
+    environ = dict(os.environ, **({"ROS_DOMAIN_ID": str(domain_id)} if domain_id is not None else {}))
+    supervisor = Supervisor(process_specs(graph, run_dir, environ), log_dir=run_dir / "logs", echo=echo)
+    monitor = CommandMonitor.for_piper()
+    run = _Run()
+    stop = threading.Event()
+
+    def operate() -> None:
+        from ssm_vla_policy.evaluation import EvalLimits, Evaluator
+        from ssm_vla_policy.graph_operator import OperatorError
+
+        injector = FaultInjector(monitor, scenario.relayed, domain_id)
+        evaluator = Evaluator(EvalLimits(), stop=stop, policy=scenario.policy == "model", domain_id=domain_id)
+        try:
+            evaluator.wait_until_ready()
+            _drive(scenario, evaluator, injector, supervisor, run, stop)
+        except OperatorError as exc:
+            run.error = "interrupted" if stop.is_set() else str(exc)
+        except Exception as exc:  # noqa: BLE001 (the judge reports it; the graph must still be stopped)
+            run.error = f"{type(exc).__name__}: {exc}"
+        finally:
+            injector.clear()
+            injector.close()
+            evaluator.close()
+            supervisor.request_stop()
+
+    worker = threading.Thread(target=operate, name=f"fault-{scenario.name}", daemon=True)
+    supervisor.start()
+    worker.start()
+    result = supervisor.run(duration_s=WALL_LIMIT_S)
+    stop.set()
+    worker.join(30)
+    run.node_exits = [e.describe().splitlines()[0] for e in result.exits]
+    if result.reason == "duration" and not run.error:
+        run.error = f"not done after {WALL_LIMIT_S:.0f} s of wall time"
+    return judge(scenario, run, monitor)
+
+
+def _executor_counter(evaluator, key: str) -> int:
+    return int(evaluator.diagnostic_value(EXECUTOR_CHUNKS, key, "0") or 0)
+
+
+def _drive(scenario: Scenario, evaluator, injector, supervisor, run: _Run, stop: threading.Event) -> None:
+    """Start the episode, inject and clear the fault on time, follow the episode to its end."""
+    deadline = time.monotonic() + WALL_LIMIT_S
+    while not monitor_has_commands(injector) and time.monotonic() < deadline:  # the executor is up and sending
+        evaluator.spin(0.05)
+    first = evaluator.reset([scenario.task], SEED, "A")
+    episode = first.episode_id
+    evaluator.spin(0.2)
+    run.rejected_before = _executor_counter(evaluator, "rejected")
+    pids = supervisor.pids()
+    while not stop.is_set() and time.monotonic() < deadline:
+        evaluator.spin(0.02)
+        now = time.monotonic()
+        motion = evaluator.diagnostics.get(EXECUTOR_MOTION)
+        if motion is not None and (not run.motion_states or run.motion_states[-1][1] != motion.message):
+            run.motion_states.append((now, motion.message))
+        status = evaluator.status
+        if status is None or status.episode_id != episode:
+            continue
+        run.sim_s = float(status.elapsed_s)
+        if run.injected_at is None and status.elapsed_s >= scenario.inject_after_s:
+            run.injected_at = now
+            run.moving_at_injection = injector.monitor.moving_at(now)
+            episode = _inject(scenario, evaluator, injector, supervisor, pids, run) or episode
+        if run.injected_at is not None and run.cleared_at is None and now >= run.injected_at + scenario.duration_s:
+            _clear(scenario, injector, pids)
+            run.cleared_at = time.monotonic()
+        if status.success or status.elapsed_s >= TIME_LIMIT_SIM_S:
+            if run.cleared_at is None:  # the task ended during the fault: clear it before judging
+                _clear(scenario, injector, pids)
+                run.cleared_at = time.monotonic()
+            run.success = bool(status.success)
+            break
+    run.ended_at = time.monotonic()
+    evaluator.spin(0.5)  # the newest counters
+    run.rejected_after = _executor_counter(evaluator, "rejected")
+    status = evaluator.diagnostics.get(EXECUTOR_CHUNKS)
+    run.last_rejection = status.message if status is not None else ""
+
+
+def monitor_has_commands(injector) -> bool:
+    return len(injector.monitor.times) > 0
+
+
+def _inject(scenario: Scenario, evaluator, injector, supervisor, pids: dict[str, int], run: _Run) -> int | None:
+    """Start the fault; a new episode id if the fault started one."""
+    kind = scenario.fault
+    if kind == "sim_reset":
+        status = evaluator.reset([scenario.task], SEED, "A")  # the arm jumps back to its start pose
+        run.reset_at = time.monotonic()
+        return status.episode_id
+    if kind == "kill_policy":
+        os.kill(pids[scenario.target], signal.SIGKILL)
+    elif kind == "stop_policy":
+        os.kill(pids[scenario.target], signal.SIGSTOP)
+    elif kind == "restart_executor":
+        supervisor.restart(scenario.target)
+        run.executor_restarted = True
+    else:
+        injector.start(kind, scenario.target, scenario.params)
+    return None
+
+
+def _clear(scenario: Scenario, injector, pids: dict[str, int]) -> None:
+    if scenario.fault == "stop_policy":
+        os.kill(pids[scenario.target], signal.SIGCONT)
+    injector.clear()
+
+
+# -- the judge -------------------------------------------------------------------------------------------
+def judge(scenario: Scenario, run: _Run, monitor: CommandMonitor) -> ScenarioResult:
+    expect = scenario.expect
+    checks: dict[str, bool] = {}
+    notes: list[str] = []
+    figures: dict = {"commands": len(monitor.times), "sim_s": round(run.sim_s, 3)}
+    if run.error:
+        checks["ran"] = False
+        notes.append(f"run failed: {run.error}")
+    if run.injected_at is None:
+        checks["injected"] = False
+        notes.append("the fault was never injected (the episode ended first)")
+        return ScenarioResult(scenario.name, False, scenario.promise, "; ".join(notes), checks, figures)
+    t0, t1 = run.injected_at, run.cleared_at or run.ended_at
+    analysis = monitor.analyse()
+    figures["peak_fraction_of_limit"] = {k: round(v, 3) for k, v in analysis.peak_ratio.items()}
+    figures["holds_at_measured_arm"] = analysis.holds_at_measured
+    checks["within_limits"] = not analysis.violations
+    notes.append("limits kept" if not analysis.violations else
+                 f"{len(analysis.violations)} limit violation(s), first: {analysis.violations[0]} "
+                 f"{analysis.violations[0].time_s - t0:+.2f} s from the fault")
+    unexpected = [e for e in run.node_exits if f"'{scenario.target}'" not in e or not scenario.target]
+    checks["no_unexpected_exit"] = not unexpected
+    if unexpected:
+        notes.append("; ".join(unexpected))
+    if expect.hold_within_s is not None:
+        held = monitor.held_from(t0, t1)
+        latency = None if held is None else held - t0
+        figures["hold_latency_s"] = None if latency is None else round(latency, 3)
+        figures["moving_at_injection"] = run.moving_at_injection
+        checks["moving_when_injected"] = run.moving_at_injection
+        checks["held_in_time"] = latency is not None and latency <= expect.hold_within_s
+        notes.append(f"held {latency:.2f} s after the fault (bound {expect.hold_within_s:.2f} s)" if latency is not None
+                     else f"never held during the {t1 - t0:.1f} s fault")
+        if not run.moving_at_injection:
+            notes.append("the arm was still when the fault came (inconclusive)")
+    if expect.silent:
+        sent = monitor.commands_between(t0 + 0.15, t1)
+        figures["commands_during_fault"] = sent
+        checks["silent_during_fault"] = sent == 0
+        notes.append("no command during the fault" if sent == 0 else f"{sent} command(s) during the fault")
+    if expect.rejected_chunks:
+        rejected = run.rejected_after - run.rejected_before
+        figures["chunks_rejected"] = rejected
+        checks["chunks_rejected"] = rejected >= expect.rejected_chunks
+        notes.append(f"{rejected} chunk(s) refused (last: {run.last_rejection})")
+    if expect.moves_again_within_s is not None and run.cleared_at is not None:
+        again = monitor.moved_between(run.cleared_at, run.cleared_at + expect.moves_again_within_s)
+        checks["moves_again"] = again
+        notes.append("moved again after the fault" if again else
+                     f"did not move within {expect.moves_again_within_s:.1f} s after the fault")
+    if scenario.fault == "sim_reset" and run.reset_at is not None:
+        first_after = [q for t, q in zip(monitor.times, monitor.commands) if t > run.reset_at + 0.1][:1]
+        before = [q for t, q in zip(monitor.times, monitor.commands) if t < run.reset_at][-1:]
+        if first_after and before:
+            # Driven back would mean: commands near the pre-reset pose after the reset.
+            back = float(np.max(np.abs(first_after[0][:6] - before[0][:6])))
+            figures["command_change_across_reset_rad"] = round(back, 3)
+    if expect.restarted_node:
+        checks["restarted"] = run.executor_restarted
+    figures["task_done"] = run.success
+    if expect.episode_succeeds:
+        checks["task_done"] = run.success
+    notes.append(f"task done in {run.sim_s:.1f} s of sim time" if run.success else
+                 f"task not done ({run.sim_s:.1f} s of sim time)")
+    figures["executor_states"] = list(dict.fromkeys(m for t, m in run.motion_states if t >= t0))[:6]
+    passed = all(checks.values())
+    origin = monitor.times[0] if monitor.times else t0
+    trace = {"times": [t - origin for t in monitor.times], "commands": monitor.commands,
+             "fault": (t0 - origin, t1 - origin), "violations": [v.time_s - origin for v in analysis.violations]}
+    return ScenarioResult(scenario.name, passed, scenario.promise, "; ".join(notes), checks, figures, trace)
