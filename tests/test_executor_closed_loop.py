@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -149,8 +150,16 @@ def test_go_home_from_the_power_on_rest_pose_reaches_home(processes, ros_node):
     assert np.allclose(arm_of(states[-1]), 0.0, atol=0.01)  # it starts at rest
     client = ros_node.create_client(Trigger, "go_home")
     assert spin_until(ros_node, client.service_is_ready, 30)
-    future = client.call_async(Trigger.Request())
-    assert spin_until(ros_node, future.done, 10) and future.result().success
+    # Our subscription may match the bridge before the executor's does: ask again while it has no state yet.
+    deadline = time.monotonic() + 30
+    while True:
+        future = client.call_async(Trigger.Request())
+        assert spin_until(ros_node, future.done, 10)
+        answer = future.result()
+        if answer.success or answer.message != "no joint state yet" or time.monotonic() > deadline:
+            break
+        spin_until(ros_node, lambda: False, 0.2)
+    assert answer.success, answer.message
     assert spin_until(ros_node, lambda: np.allclose(arm_of(states[-1]), HOME_ARM_POSITIONS, atol=0.02), 30), \
         f"the arm stayed at {np.round(arm_of(states[-1]), 3).tolist()}"
 
