@@ -71,6 +71,24 @@ def test_a_chunk_leaving_the_workspace_is_rejected():
         plan(chunk([[0, 0, -0.006, 0, 0, 0, 0]] * 5), below_table)
 
 
+def test_a_pose_outside_the_workspace_is_refused_before_inverse_kinematics_runs():
+    # IK spends every iteration on a pose it cannot reach, under the executor's lock (the control loop waits).
+    class CountingKinematics(PiperKinematics):
+        calls = 0
+
+        def inverse(self, *args, **kwargs):
+            CountingKinematics.calls += 1
+            return super().inverse(*args, **kwargs)
+
+    def box(position):
+        return "tcp x outside the box" if abs(position[0]) > 1.0 else None
+
+    with pytest.raises(ChunkRejected, match="step 0: tcp x outside the box"):
+        plan_chunk(chunk([[1000.0, 0, 0, 0, 0, 0, 0]] * 10), HOME, CountingKinematics(), MAX_SPEED,
+                   DESCRIPTION.gripper_max_opening, box)
+    assert CountingKinematics.calls == 0
+
+
 @pytest.mark.parametrize("stamp, reason", [(8.0, "chunk is 2.000 s old"), (10.5, "stamped 0.500 s in the future")])
 def test_stale_and_future_chunks_are_rejected(stamp, reason):
     with pytest.raises(ChunkRejected, match=reason):

@@ -39,6 +39,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     if args.list:
         return _listing()
     require_simulator("faults")
+    if args.soak:
+        return _soak(args)
     from ssm_vla_policy.cli.eval_command import policy_for_graph
     from ssm_vla_policy.faults.report import write_report
     from ssm_vla_policy.faults.runner import run_scenario
@@ -69,6 +71,22 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
 
 
+def _soak(args: argparse.Namespace) -> CommandResult:
+    from ssm_vla_policy.faults.soak import run_soak
+
+    if args.soak <= 0:
+        raise CliError(f"--soak takes the minutes to run, > 0; got {args.soak}", 2)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ssm-vla-soak-"))
+    report = run_soak(args.soak, out, args.seed, echo=sys.stderr if args.verbose else None,
+                      progress=lambda text: print(text, file=sys.stderr, flush=True))
+    growth = ", ".join(f"{n} {r['rss_growth_mb_per_hour_second_half']:+.0f}" for n, r in report["resources"].items())
+    text = (f"{'PASS' if report['ok'] else 'FAIL'}: {report['minutes']:.0f} min, {report['episodes']} episodes "
+            f"({report['tasks_done']} tasks done), {report['faults_total']} faults, {report['limit_violations']} limit "
+            f"violations, {report['executor_holds']} holds; RSS growth (MB/h, second half): {growth}; "
+            f"plot {report['plot']}; {out / 'soak.json'}")
+    return CommandResult(report, text, exit_code=0 if report["ok"] else 1)
+
+
 def _with_model(scenario):
     """A scenario run with the learned policy: the task's success is the policy's business, not the fault's, so
     recovery means that the arm moves again after the fault."""
@@ -93,6 +111,9 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--all", action="store_true", help="every scenario")
     parser.add_argument("--quick", action="store_true", help="the quick subset `make test` runs")
     parser.add_argument("--list", action="store_true", help="list the scenarios and their promises")
+    parser.add_argument("--soak", type=float, metavar="MINUTES", help="one graph for MINUTES: episodes back to back, "
+                        "a random fault in each, limits checked throughout, each node's RSS and CPU sampled")
+    parser.add_argument("--seed", type=int, default=0, help="--soak: seed of the fault draw")
     parser.add_argument("--policy", default="expert", help="'expert' (the bridge's scripted expert, default) or a "
                                                            "checkpoint: the policy every scenario runs with")
     parser.add_argument("--checkpoint", default=DEFAULT_POLICY, help="with --policy expert: the checkpoint of the "

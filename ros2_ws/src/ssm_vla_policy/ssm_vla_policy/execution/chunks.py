@@ -80,6 +80,12 @@ def plan_chunk(
         targets = actions.copy()
     else:
         poses = tcp_poses(space, actions, kinematics.forward(arm_q_at_stamp))
+        # The cheap refusal first: IK spends all its iterations on a pose it cannot reach (a bad policy's 1000 m
+        # took ~100 ms per row), and it runs under the executor's lock, where the control loop waits for it.
+        for i, pose in enumerate(poses):
+            problem = workspace_problem(pose[:3, 3])
+            if problem:
+                raise ChunkRejected(f"step {i}: {problem}")
         targets = np.empty((len(poses), 7))
         q = np.asarray(arm_q_at_stamp, dtype=float)
         for i, pose in enumerate(poses):

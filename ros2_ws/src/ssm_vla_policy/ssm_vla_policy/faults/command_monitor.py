@@ -15,9 +15,11 @@ jerk the third; each is compared with the limits the executor plans within (Moti
 - a jump to the measured arm (within a few full-speed steps of a measurement taken within
   `measured_window_s` of the command): a hold where the arm is after something else moved it (a sim
   reset, a push); it asks for no motion.
-A difference smaller than the driver's resolution (AgileX takes joint targets in 0.001 degree steps,
-the opening in 0.001 mm) is not motion it can carry out, and is not judged: a few-microradian settle of
-Ruckig's last sample otherwise reads as a large jerk over a 5 ms period.
+The driver quantises targets (AgileX takes joint targets in 0.001 degree steps, the opening in 0.001 mm):
+an n-th difference below 2^(n-1) times that resolution is within what quantisation alone makes of a
+planned stream, and is not judged. A few-microradian settle of Ruckig's last sample otherwise reads as a
+large jerk over a 5 ms period. The price: jerk (the third difference) is judged only from about 28x its
+limit up at 200 Hz; velocity from 0.001x and acceleration from 0.3x.
 The gripper's derivatives are not checked at its end stops: the executor clips the opening there
 (Ruckig passes a waypoint at the stop with some velocity) and the fingers stop at the stop whatever
 is commanded.
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
 from itertools import pairwise
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -107,14 +110,22 @@ class CommandMonitor:
         hi = bisect_right(self.measured_times, time_s + self.measured_window_s)
         return any(np.all(np.abs(q - m) <= AT_ARM_STEPS * steps) for m in self.measured[lo:hi])
 
-    def analyse(self) -> Analysis:
-        violations = list(self.malformed)
+    def analyse(self, skip: Sequence[tuple[float, float]] = ()) -> Analysis:
+        """The checks over every command, except those received within a `skip` window (start, end) of wall
+        time; the differences start again after each window."""
+        def skipped(t: float) -> bool:
+            return any(start <= t <= end for start, end in skip)
+
+        violations = [v for v in self.malformed if not skipped(v.time_s)]
         peak = {"velocity": 0.0, "acceleration": 0.0, "jerk": 0.0}
         steps = self.full_speed_steps()
         holds = 0
         run: list[np.ndarray] = []  # commands since the differences last started again, newest last
         previous_t = None
         for t, q in zip(self.times, self.commands):
+            if skipped(t):
+                run, previous_t = [], None
+                continue
             violations += self._position(t, q)
             excess = np.abs(q - run[-1]) / steps if run else np.zeros(7)
             jump = bool(np.any(excess > 1.0))
@@ -152,7 +163,9 @@ class CommandMonitor:
             if len(run) <= order:
                 break
             difference = np.abs(np.diff(np.array(run[-order - 1:]), n=order, axis=0)[0])
-            difference[difference < DRIVER_RESOLUTION] = 0.0
+            # the driver quantises every target to its resolution q; an n-th difference of quantised values can
+            # differ from the planned one by up to 2^(n-1) q, which is no motion asked for
+            difference[difference < DRIVER_RESOLUTION * 2 ** (order - 1)] = 0.0
             value = difference / self.period_s**order
             if at_stop:
                 value[6] = 0.0

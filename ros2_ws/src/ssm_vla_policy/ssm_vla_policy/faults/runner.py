@@ -31,6 +31,9 @@ from ssm_vla_policy.graph import Graph, GraphOptions, build_graph
 
 TIME_LIMIT_SIM_S = 20.0  # the expert needs at most 6.1 s of sim time for one task alone
 WALL_LIMIT_S = 150.0  # per scenario, start-up included
+RESET_SETTLE_S = 0.3
+DIAGNOSTICS_WAIT_S = 1.5
+MOVING_WAIT_S = 2.0  # sim s a fault waits past its time for the arm to move
 SEED = 300_000  # a tuning seed on variant A's layout family; the faults do not depend on it
 EXECUTOR_CHUNKS = "executor: chunks"
 EXECUTOR_MOTION = "executor: motion"
@@ -55,9 +58,15 @@ class ScenarioResult:
 def fault_graph(scenario: Scenario, checkpoint: str = "", camera_size: int = 0) -> Graph:
     """The sim graph for `scenario`: real time, the bridge's streams through the injector, the targeted node
     not required (its death is the fault, not the end of the run)."""
+    return sim_fault_graph(scenario.relayed, (scenario.target,), scenario.policy == "model", checkpoint, camera_size)
+
+
+def sim_fault_graph(relayed: tuple[str, ...], optional: tuple[str, ...] = (), model: bool = False,
+                    checkpoint: str = "", camera_size: int = 0) -> Graph:
+    """The real-time sim graph with the `relayed` streams through the injector and the `optional` nodes not
+    required."""
     from ssm_vla_policy.faults.injection import proxy_remappings
 
-    model = scenario.policy == "model"
     options = GraphOptions(profile="sim", timing_mode="realtime", scene_variant="A", expert_policy=not model,
                            checkpoint=checkpoint if model else "", camera_size=camera_size,
                            instruction_from_episode=model)
@@ -65,8 +74,8 @@ def fault_graph(scenario: Scenario, checkpoint: str = "", camera_size: int = 0) 
     nodes = []
     for spec in graph.nodes:
         if spec.package == "piper_sim_bridge":
-            spec = dataclasses.replace(spec, remappings=spec.remappings + proxy_remappings(scenario.relayed))
-        if spec.name == scenario.target:
+            spec = dataclasses.replace(spec, remappings=spec.remappings + proxy_remappings(relayed))
+        if spec.name in optional:
             spec = dataclasses.replace(spec, required=False)
         nodes.append(spec)
     return dataclasses.replace(graph, nodes=tuple(nodes))
@@ -76,6 +85,7 @@ def fault_graph(scenario: Scenario, checkpoint: str = "", camera_size: int = 0) 
 class _Run:
     """What the operator thread saw, for the judge."""
 
+    episode_started_at: float = float("-inf")  # wall (monotonic) s the runner's own reset returned
     injected_at: float | None = None  # wall (monotonic) s
     cleared_at: float | None = None
     moving_at_injection: bool = False
@@ -149,6 +159,7 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: _Run, stop:
     while not monitor_has_commands(injector) and time.monotonic() < deadline:  # the executor is up and sending
         evaluator.spin(0.05)
     first = evaluator.reset([scenario.task], SEED, "A")
+    run.episode_started_at = time.monotonic()
     episode = first.episode_id
     evaluator.spin(0.2)
     run.rejected_before = _executor_counter(evaluator, "rejected")
@@ -163,7 +174,10 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: _Run, stop:
         if status is None or status.episode_id != episode:
             continue
         run.sim_s = float(status.elapsed_s)
-        if run.injected_at is None and status.elapsed_s >= scenario.inject_after_s:
+        due = status.elapsed_s >= scenario.inject_after_s
+        # while the arm moves (a hold of a still arm proves nothing); a still one gets it MOVING_WAIT_S later
+        if run.injected_at is None and due and (injector.monitor.moving_at(now)
+                                                or status.elapsed_s >= scenario.inject_after_s + MOVING_WAIT_S):
             run.injected_at = now
             run.moving_at_injection = injector.monitor.moving_at(now)
             episode = _inject(scenario, evaluator, injector, supervisor, pids, run) or episode
@@ -177,7 +191,8 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: _Run, stop:
             run.success = bool(status.success)
             break
     run.ended_at = time.monotonic()
-    evaluator.spin(0.5)  # the newest counters
+    while time.monotonic() < run.ended_at + DIAGNOSTICS_WAIT_S:  # diagnostics come once a second: the newest counters
+        evaluator.spin(0.05)
     run.rejected_after = _executor_counter(evaluator, "rejected")
     status = evaluator.diagnostics.get(EXECUTOR_CHUNKS)
     run.last_rejection = status.message if status is not None else ""
@@ -226,7 +241,9 @@ def judge(scenario: Scenario, run: _Run, monitor: CommandMonitor) -> ScenarioRes
         notes.append("the fault was never injected (the episode ended first)")
         return ScenarioResult(scenario.name, False, scenario.promise, "; ".join(notes), checks, figures)
     t0, t1 = run.injected_at, run.cleared_at or run.ended_at
-    analysis = monitor.analyse()
+    # The runner's own reset teleports the arm to the episode's start: the executor's hold there is not part of the
+    # scenario (sim_reset_mid_motion judges a reset mid-motion), so judging starts RESET_SETTLE_S after it.
+    analysis = monitor.analyse(skip=[(float("-inf"), run.episode_started_at + RESET_SETTLE_S)])
     figures["peak_fraction_of_limit"] = {k: round(v, 3) for k, v in analysis.peak_ratio.items()}
     figures["holds_at_measured_arm"] = analysis.holds_at_measured
     checks["within_limits"] = not analysis.violations

@@ -79,10 +79,10 @@ SCENARIOS: tuple[Scenario, ...] = (
              "camera_ingest stops building observations from it, the executor holds, and moves again after.",
              Expect(hold_within_s=1.0 + _AFTER_LAST_CHUNK_S, moves_again_within_s=_MOVES_AGAIN_S), duration_s=2.5,
              target="scene"),
-    Scenario("camera_stamps_back", "camera_stamps_back", "Frames stamped 0.5 s in the past are never matched "
+    Scenario("camera_stamps_back", "camera_stamps_back", "Frames stamped 0.8 s in the past are never matched "
              "into an observation: the executor holds, and moves again once stamps are right again.",
              Expect(hold_within_s=_AFTER_LAST_CHUNK_S, moves_again_within_s=_MOVES_AGAIN_S), target="scene",
-             duration_s=1.5, params={"offset_s": -0.5}),
+             duration_s=1.5, params={"offset_s": -0.8}),
     Scenario("joint_states_stop", "drop_joint_states", "Without joint states the executor sends nothing at all "
              "(a command from a stale state is a guess) and starts again from the measured arm when they return.",
              Expect(hold_within_s=_AFTER_LAST_STATE_S, silent=True, moves_again_within_s=_MOVES_AGAIN_S), duration_s=0.5,

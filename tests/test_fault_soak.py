@@ -1,0 +1,34 @@
+"""The soak run's resource log: per-process memory and CPU from /proc, and the growth figures it reports."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from ssm_vla_policy.faults.soak import ResourceLog, process_sample, soak_scenarios
+
+
+def test_a_running_process_has_a_resident_set_and_cpu_time_and_a_gone_one_has_none():
+    rss_mb, cpu_s = process_sample(os.getpid())
+    assert rss_mb > 10 and cpu_s > 0
+    assert process_sample(2**22 + 12345) is None  # above any pid this machine hands out
+
+
+def test_growth_is_the_second_halfs_slope_per_hour_and_a_restarted_node_gets_a_series_of_its_own():
+    log = ResourceLog()
+    for t in range(20):
+        log.samples.setdefault("executor", []).append((float(t), 100.0 + (t >= 10) * (t - 10) * 0.1, 0.5 * t))
+    log.sample({"runner": os.getpid()}, 0.0)
+    summary = log.summary()["executor"]
+    assert summary["rss_growth_mb_per_hour_second_half"] == pytest.approx(0.1 * 3600, rel=0.1)
+    assert summary["cpu_mean_cores"] == pytest.approx(0.5)
+    log._keys.clear()
+    log.sample({"executor": os.getpid()}, 1.0)  # the same name, a new pid: a restart
+    log.sample({"executor": os.getppid()}, 2.0)
+    assert "executor (restart 1)" in log.samples
+
+
+def test_the_soak_draws_only_faults_one_long_running_expert_graph_can_take():
+    kinds = {s.fault for s in soak_scenarios()}
+    assert "kill_policy" not in kinds and "stop_policy" not in kinds
+    assert {"drop_joint_states", "chunk_nan", "sim_reset", "restart_executor"} <= kinds
