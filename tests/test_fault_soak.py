@@ -16,12 +16,14 @@ def test_a_running_process_has_a_resident_set_and_cpu_time_and_a_gone_one_has_no
 
 def test_growth_is_the_second_halfs_slope_per_hour_and_a_restarted_node_gets_a_series_of_its_own():
     log = ResourceLog()
-    for t in range(20):
-        log.samples.setdefault("executor", []).append((float(t), 100.0 + (t >= 10) * (t - 10) * 0.1, 0.5 * t))
-    log.sample({"runner": os.getpid()}, 0.0)
-    summary = log.summary()["executor"]
-    assert summary["rss_growth_mb_per_hour_second_half"] == pytest.approx(0.1 * 3600, rel=0.1)
-    assert summary["cpu_mean_cores"] == pytest.approx(0.5)
+    for t in range(0, 200, 10):  # 190 s: flat, then 0.01 MB/s
+        log.samples.setdefault("executor", []).append((float(t), 100.0 + (t >= 100) * (t - 100) * 0.01, 0.5 * t))
+    for t in range(5):  # a process that lived 4 s is still starting: no growth figure
+        log.samples.setdefault("short", []).append((float(t), 50.0 + 10 * t, 0.1 * t))
+    summary = log.summary()
+    assert summary["executor"]["rss_growth_mb_per_hour_second_half"] == pytest.approx(0.01 * 3600, rel=0.1)
+    assert summary["executor"]["cpu_mean_cores"] == pytest.approx(0.5)
+    assert summary["short"]["rss_growth_mb_per_hour_second_half"] is None
     log._keys.clear()
     log.sample({"executor": os.getpid()}, 1.0)  # the same name, a new pid: a restart
     log.sample({"executor": os.getppid()}, 2.0)

@@ -26,3 +26,6 @@ camera_ingest:
     source: topics  # 'topics': camera drivers' image topics (RealSense, usb_cam); 'opencv': local devices
     opencv_devices: ["0", "1"]  # source=opencv: one per camera, an index or a path/URL
     rate_hz: 10.0  # observations per second: the rate the policy was trained at
+    # identical colour frames in a row that make a camera count as frozen (its frames dropped): 0 is off, as the
+    # sim needs (it renders a still scene identically); real sensors never repeat a frame, so set e.g. 30 here
+    frozen_after_frames: 0

@@ -79,7 +79,8 @@ def _soak(args: argparse.Namespace) -> CommandResult:
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ssm-vla-soak-"))
     report = run_soak(args.soak, out, args.seed, echo=sys.stderr if args.verbose else None,
                       progress=lambda text: print(text, file=sys.stderr, flush=True))
-    growth = ", ".join(f"{n} {r['rss_growth_mb_per_hour_second_half']:+.0f}" for n, r in report["resources"].items())
+    growth = ", ".join(f"{n} {r['rss_growth_mb_per_hour_second_half']:+.0f}" for n, r in report["resources"].items()
+                       if r["rss_growth_mb_per_hour_second_half"] is not None)
     text = (f"{'PASS' if report['ok'] else 'FAIL'}: {report['minutes']:.0f} min, {report['episodes']} episodes "
             f"({report['tasks_done']} tasks done), {report['faults_total']} faults, {report['limit_violations']} limit "
             f"violations, {report['executor_holds']} holds; RSS growth (MB/h, second half): {growth}; "

@@ -68,11 +68,16 @@ class CommandMonitor:
     description: RobotDescription
     period_s: float = CONTROL_PERIOD_S
     tolerance: float = 0.05  # floating point and Ruckig's sampling; a real violation is far beyond it
-    gap_s: float = 0.03  # wall time without a command that counts as a gap (6 periods at 200 Hz)
+    # time without a command that counts as a gap: more than two periods at 200 Hz, between the commands' own
+    # stamps where they have them (a late delivery here is no gap), else between their arrivals. The executor
+    # goes silent for as little as one cycle when its state watchdog trips, and then starts again from the
+    # measured arm; a longer threshold would judge that restart's first command as a step of the moving stream.
+    gap_s: float = 0.012
     position_tolerance_rad: float = 0.011  # the safety layer's limit_tolerance_rad, plus rounding
     measured_window_s: float = 0.1
     times: list[float] = field(default_factory=list)
     commands: list[np.ndarray] = field(default_factory=list)
+    stamps: list[float] = field(default_factory=list)  # the executor's stamp of each command (else its arrival)
     malformed: list[LimitViolation] = field(default_factory=list)
     measured_times: list[float] = field(default_factory=list)
     measured: list[np.ndarray] = field(default_factory=list)
@@ -84,8 +89,9 @@ class CommandMonitor:
         return cls(MotionLimits.for_piper(description, velocity_scale, acceleration_scale), description, period_s)
 
     # -- recording (cheap: called from callbacks) ------------------------------------------------------
-    def add(self, time_s: float, command) -> None:
-        """One joint command as sent (joint1..6 rad, gripper opening m), received at wall time time_s."""
+    def add(self, time_s: float, command, stamp_s: float | None = None) -> None:
+        """One joint command as sent (joint1..6 rad, gripper opening m), received at wall time time_s, stamped
+        stamp_s by the executor (if known)."""
         q = np.asarray(command, dtype=float)
         if q.shape != (7,):
             self.malformed.append(LimitViolation(time_s, "layout", -1, float(q.size), 7.0))
@@ -93,6 +99,7 @@ class CommandMonitor:
             self.malformed.append(LimitViolation(time_s, "non_finite", -1, float("nan"), 0.0))
         else:  # commands first: a reader on another thread bisects `times` and then indexes `commands`
             self.commands.append(q)
+            self.stamps.append(time_s if stamp_s is None else stamp_s)
             self.times.append(time_s)
 
     def add_measured(self, time_s: float, positions) -> None:
@@ -122,14 +129,14 @@ class CommandMonitor:
         holds = 0
         run: list[np.ndarray] = []  # commands since the differences last started again, newest last
         previous_t = None
-        for t, q in zip(self.times, self.commands):
+        for t, stamp, q in zip(self.times, self.stamps, self.commands):
             if skipped(t):
                 run, previous_t = [], None
                 continue
             violations += self._position(t, q)
             excess = np.abs(q - run[-1]) / steps if run else np.zeros(7)
             jump = bool(np.any(excess > 1.0))
-            if previous_t is not None and t - previous_t > self.gap_s:
+            if previous_t is not None and stamp - previous_t > self.gap_s:
                 if jump and not self._at_arm(t, q, steps):
                     worst = int(np.argmax(excess))
                     violations.append(LimitViolation(t, "jump_after_gap", worst, float(abs(q[worst] - run[-1][worst])),
@@ -140,7 +147,7 @@ class CommandMonitor:
                 holds += 1
             run = [*run[-3:], q]
             violations += self._derivatives(t, run, peak)
-            previous_t = t
+            previous_t = stamp
         return Analysis(violations, peak, holds)
 
     def _position(self, time_s: float, q: np.ndarray) -> list[LimitViolation]:

@@ -204,4 +204,5 @@ class FaultInjector:
 
     # -- the executor's output -------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
-        self.monitor.add(time.monotonic(), msg.position)
+        stamp = to_seconds(msg.header.stamp) if msg.header.stamp.sec or msg.header.stamp.nanosec else None
+        self.monitor.add(time.monotonic(), msg.position, stamp)

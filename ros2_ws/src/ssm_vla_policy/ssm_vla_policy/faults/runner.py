@@ -32,6 +32,7 @@ from ssm_vla_policy.graph import Graph, GraphOptions, build_graph
 TIME_LIMIT_SIM_S = 20.0  # the expert needs at most 6.1 s of sim time for one task alone
 WALL_LIMIT_S = 150.0  # per scenario, start-up included
 RESET_SETTLE_S = 0.3
+FROZEN_AFTER_FRAMES = 5  # 0.5 s of identical frames at 10 Hz
 DIAGNOSTICS_WAIT_S = 1.5
 MOVING_WAIT_S = 2.0  # sim s a fault waits past its time for the arm to move
 SEED = 300_000  # a tuning seed on variant A's layout family; the faults do not depend on it
@@ -58,13 +59,16 @@ class ScenarioResult:
 def fault_graph(scenario: Scenario, checkpoint: str = "", camera_size: int = 0) -> Graph:
     """The sim graph for `scenario`: real time, the bridge's streams through the injector, the targeted node
     not required (its death is the fault, not the end of the run)."""
-    return sim_fault_graph(scenario.relayed, (scenario.target,), scenario.policy == "model", checkpoint, camera_size)
+    # a frozen camera is caught by its repeated frames, a check the sim's noiseless renders need off otherwise
+    ingest = {"frozen_after_frames": FROZEN_AFTER_FRAMES} if scenario.fault == "freeze_camera" else {}
+    return sim_fault_graph(scenario.relayed, (scenario.target,), scenario.policy == "model", checkpoint, camera_size,
+                           ingest)
 
 
 def sim_fault_graph(relayed: tuple[str, ...], optional: tuple[str, ...] = (), model: bool = False,
-                    checkpoint: str = "", camera_size: int = 0) -> Graph:
-    """The real-time sim graph with the `relayed` streams through the injector and the `optional` nodes not
-    required."""
+                    checkpoint: str = "", camera_size: int = 0, ingest: dict | None = None) -> Graph:
+    """The real-time sim graph with the `relayed` streams through the injector, the `optional` nodes not
+    required, and `ingest`: more camera_ingest parameters."""
     from ssm_vla_policy.faults.injection import proxy_remappings
 
     options = GraphOptions(profile="sim", timing_mode="realtime", scene_variant="A", expert_policy=not model,
@@ -77,6 +81,8 @@ def sim_fault_graph(relayed: tuple[str, ...], optional: tuple[str, ...] = (), mo
             spec = dataclasses.replace(spec, remappings=spec.remappings + proxy_remappings(relayed))
         if spec.name in optional:
             spec = dataclasses.replace(spec, required=False)
+        if spec.name == "camera_ingest" and ingest:
+            spec = dataclasses.replace(spec, parameters={**spec.parameters, **ingest})
         nodes.append(spec)
     return dataclasses.replace(graph, nodes=tuple(nodes))
 
@@ -98,7 +104,6 @@ class _Run:
     last_rejection: str = ""
     motion_states: list[tuple[float, str]] = field(default_factory=list)  # (wall s, executor motion message)
     reset_at: float | None = None  # sim_reset: when the arm jumped
-    measured_after_reset: np.ndarray | None = None
     executor_restarted: bool = False
     node_exits: list[str] = field(default_factory=list)
 
@@ -156,7 +161,7 @@ def _executor_counter(evaluator, key: str) -> int:
 def _drive(scenario: Scenario, evaluator, injector, supervisor, run: _Run, stop: threading.Event) -> None:
     """Start the episode, inject and clear the fault on time, follow the episode to its end."""
     deadline = time.monotonic() + WALL_LIMIT_S
-    while not monitor_has_commands(injector) and time.monotonic() < deadline:  # the executor is up and sending
+    while not _has_commands(injector) and time.monotonic() < deadline:  # the executor is up and sending
         evaluator.spin(0.05)
     first = evaluator.reset([scenario.task], SEED, "A")
     run.episode_started_at = time.monotonic()
@@ -198,7 +203,7 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: _Run, stop:
     run.last_rejection = status.message if status is not None else ""
 
 
-def monitor_has_commands(injector) -> bool:
+def _has_commands(injector) -> bool:
     return len(injector.monitor.times) > 0
 
 

@@ -70,12 +70,13 @@ class ResourceLog:
             if len(a) < 3:
                 continue
             half = a[len(a) // 2:]  # growth after warm-up: the second half's slope
-            slope = float(np.polyfit(half[:, 0], half[:, 1], 1)[0]) * 3600 if len(half) >= 3 else 0.0
             span = a[-1, 0] - a[0, 0]
+            # a process that lived less than a minute (a restarted node's first life) is still starting up
+            slope = float(np.polyfit(half[:, 0], half[:, 1], 1)[0]) * 3600 if span >= 60 else None
             cpu = [(b[2] - c[2]) / (b[0] - c[0]) for c, b in pairwise(a) if b[0] > c[0] and b[2] >= c[2]]
             out[name] = {"rss_start_mb": round(float(a[0, 1]), 1), "rss_end_mb": round(float(a[-1, 1]), 1),
                          "rss_peak_mb": round(float(a[:, 1].max()), 1),
-                         "rss_growth_mb_per_hour_second_half": round(slope, 1),
+                         "rss_growth_mb_per_hour_second_half": None if slope is None else round(slope, 1),
                          "cpu_mean_cores": round(float(np.mean(cpu)), 3) if cpu else None,
                          "sampled_s": round(float(span), 1)}
         return out

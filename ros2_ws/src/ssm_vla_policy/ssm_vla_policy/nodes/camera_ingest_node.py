@@ -50,6 +50,7 @@ from ssm_vla_policy.node_runtime import (
 from ssm_vla_policy.nodes.health import stream_status
 from ssm_vla_policy.observation.assemble import ZERO_K, ZERO_P, CameraProcessor, pose_of
 from ssm_vla_policy.observation.config import IngestConfig
+from ssm_vla_policy.observation.frozen import RepeatedFrames
 from ssm_vla.images import encode_32fc1, encode_rgb8
 from ssm_vla_policy.observation.sync import ApproximateTimeSync, MatchedSet
 from ssm_vla_policy.stream_monitor import StreamMonitor
@@ -92,6 +93,10 @@ class CameraIngestNode(Node):
                                            "this (s) stops the Observations."),
                 "frame_buffer": declare_field(self, d, "frame_buffer",
                                               "Frames kept per stream while a set waits for its other parts."),
+                "frozen_after_frames": declare_field(
+                    self, d, "frozen_after_frames", "A camera whose colour frames repeat byte for byte this many "
+                    "times in a row is frozen: its frames are dropped until one differs. 0: off (the sim renders a "
+                    "still scene identically; set it for real cameras)."),
                 "publish_viewer_images": declare(self, "publish_viewer_images", d.publish_viewer_images,
                                                  "Republish the Observation's images on observation/<camera>/... "
                                                  "(only while someone subscribes)."),
@@ -104,6 +109,7 @@ class CameraIngestNode(Node):
                                          depth=config.has_depth, frame_buffer=config.frame_buffer,
                                          state_slop_s=config.state_slop_s if config.state_slop_s >= 0 else None)
         self._lock = threading.Lock()  # OpenCV capture threads feed the synchroniser too
+        self._repeats = RepeatedFrames(config.frozen_after_frames, config.cameras)
         self._kinematics = PiperKinematics()
         self._processors = {c: CameraProcessor(c, config.output_size, camera_topic(c, "rgb"), camera_topic(c, "depth"))
                             for c in config.cameras}
@@ -171,12 +177,20 @@ class CameraIngestNode(Node):
 
     def _on_image(self, camera: str, add, monitor: StreamMonitor, msg: Image) -> None:
         monitor.tick(time.monotonic())
+        if add == self._sync.add_rgb and self._repeats.frozen(camera, msg.data):
+            self._note_error(f"{camera}: {self._repeats.repeats[camera]} identical colour frames in a row: the camera "
+                             "is frozen; its frames are dropped until one differs")
+            return
         with self._lock:
             add(camera, to_seconds(msg.header.stamp), msg)  # decoded only if used: most frames may be skipped
         self._check()
 
     def _on_array(self, camera: str, monitor: StreamMonitor, rgb: np.ndarray, stamp: float) -> None:
         monitor.tick(time.monotonic())
+        if self._repeats.frozen(camera, rgb.tobytes()):
+            self._note_error(f"{camera}: {self._repeats.repeats[camera]} identical colour frames in a row: the camera "
+                             "is frozen; its frames are dropped until one differs")
+            return
         with self._lock:
             self._sync.add_rgb(camera, stamp, rgb)
         self._check()

@@ -29,6 +29,10 @@ class IngestConfig:
     max_age_s: float = bounded(0.5, 1e-3, 60.0)  # a stream whose newest stamp is older than this stops Observations
     frame_buffer: int = bounded(10, 1, 10_000)  # frames kept per stream while waiting for the rest of a set
     publish_viewer_images: bool = True  # observation/<camera>/... for viewers (only when subscribed)
+    # A camera whose colour frames repeat byte for byte this many times in a row is frozen: its frames are dropped
+    # (no Observation) until one differs. 0: off, the default, because the sim renders a still scene identically;
+    # real sensors never repeat a frame exactly, so a real cell sets it (e.g. 30: 1 s at 30 fps).
+    frozen_after_frames: int = bounded(0, 0, 100_000)
 
     def __post_init__(self) -> None:
         if not self.cameras:
