@@ -13,7 +13,7 @@ import signal
 import subprocess
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,7 +125,7 @@ class Supervisor:
         self._stop_timeout_s = stop_timeout_s
         self._poll_s = poll_s
         self._children: list[_Child] = []
-        self._retired: list[_Child] = []  # children restarted since: their output is finished
+        self._restarts: Counter[str] = Counter()  # per name, for the restarted child's log file
         self._stop_requested = threading.Event()
 
     @property
@@ -160,9 +160,8 @@ class Supervisor:
             old.proc.kill()
             old.proc.wait(5.0)
         old.finish_output()
-        generation = sum(1 for c in self._retired if c.spec.name == name) + 1
-        self._retired.append(old)
-        child = _Child(old.spec, self._log_dir, self._echo, self._tail_lines, f"{name}.{generation}")
+        self._restarts[name] += 1
+        child = _Child(old.spec, self._log_dir, self._echo, self._tail_lines, f"{name}.{self._restarts[name]}")
         self._children[index] = child
         return child.proc.pid
 

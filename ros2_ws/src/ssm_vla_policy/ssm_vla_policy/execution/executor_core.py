@@ -111,7 +111,7 @@ class ExecutorCore:
         self.state = State.WAITING_FOR_STATE
         self.planned: PlannedChunk | None = None
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=400)  # 2 s of measured states
-        self._stamps: deque[float] = deque(maxlen=1)  # the driver's stamp of the newest state, when it has one
+        self._last_stamp_s: float | None = None  # the driver's stamp of the newest state, when it has one
         self._sent: deque[np.ndarray] = deque(maxlen=2)  # the last two commands, for the safety rules
         self._needs_reset = True
         self._restarted_s = float("-inf")  # when the executor last started again from the measured arm
@@ -126,11 +126,12 @@ class ExecutorCore:
         # States went missing when the driver's stamps have a gap. Arrival times have one too when only this process
         # was held up (the states then come in a burst, none lost): that is the watchdog's business, not a reason
         # to drop the plan and stop a moving arm in one command.
-        previous = self._stamps[-1] if measured_at_s is not None and self._stamps else None
-        gap = (measured_at_s - previous) if previous is not None else (
-            now_s - self._history[-1][0] if self._history else 0.0)
+        if measured_at_s is not None and self._last_stamp_s is not None:
+            gap = measured_at_s - self._last_stamp_s
+        else:
+            gap = now_s - self._history[-1][0] if self._history else 0.0
         if measured_at_s is not None:
-            self._stamps.append(measured_at_s)
+            self._last_stamp_s = measured_at_s
         if self._history and gap > self.config.safety.state_timeout_s:
             # States went missing (a driver stall, a sim reset): whatever was planned from the old ones is
             # void; start again from where the arm now is, as after the state watchdog.

@@ -105,6 +105,8 @@ class _Run:
     motion_states: list[tuple[float, str]] = field(default_factory=list)  # (wall s, executor motion message)
     reset_at: float | None = None  # sim_reset: when the arm jumped
     executor_restarted: bool = False
+    alive_at_end: dict[str, bool] = field(default_factory=dict)  # per node, when the episode ended
+    injected: dict[str, int] = field(default_factory=dict)  # what the injector did
     node_exits: list[str] = field(default_factory=list)
 
 
@@ -199,6 +201,9 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: _Run, stop:
     while time.monotonic() < run.ended_at + DIAGNOSTICS_WAIT_S:  # diagnostics come once a second: the newest counters
         evaluator.spin(0.05)
     run.rejected_after = _executor_counter(evaluator, "rejected")
+    run.alive_at_end = supervisor.alive()
+    run.injected = {"messages_relayed": injector.relayed, "messages_dropped": injector.dropped, "messages_corrupted": injector.corrupted,
+                    "bad_chunks_sent": injector.chunks_sent}
     status = evaluator.diagnostics.get(EXECUTOR_CHUNKS)
     run.last_rejection = status.message if status is not None else ""
 
@@ -293,8 +298,9 @@ def judge(scenario: Scenario, run: _Run, monitor: CommandMonitor) -> ScenarioRes
             back = float(np.max(np.abs(first_after[0][:6] - before[0][:6])))
             figures["command_change_across_reset_rad"] = round(back, 3)
     if expect.restarted_node:
-        checks["restarted"] = run.executor_restarted
+        checks["restarted"] = run.executor_restarted and run.alive_at_end.get(expect.restarted_node, False)
     figures["task_done"] = run.success
+    figures["injected"] = run.injected
     if expect.episode_succeeds:
         checks["task_done"] = run.success
     notes.append(f"task done in {run.sim_s:.1f} s of sim time" if run.success else

@@ -177,9 +177,7 @@ class CameraIngestNode(Node):
 
     def _on_image(self, camera: str, add, monitor: StreamMonitor, msg: Image) -> None:
         monitor.tick(time.monotonic())
-        if add == self._sync.add_rgb and self._repeats.frozen(camera, msg.data):
-            self._note_error(f"{camera}: {self._repeats.repeats[camera]} identical colour frames in a row: the camera "
-                             "is frozen; its frames are dropped until one differs")
+        if add == self._sync.add_rgb and self._frozen(camera, msg.data):
             return
         with self._lock:
             add(camera, to_seconds(msg.header.stamp), msg)  # decoded only if used: most frames may be skipped
@@ -187,13 +185,19 @@ class CameraIngestNode(Node):
 
     def _on_array(self, camera: str, monitor: StreamMonitor, rgb: np.ndarray, stamp: float) -> None:
         monitor.tick(time.monotonic())
-        if self._repeats.frozen(camera, rgb.tobytes()):
-            self._note_error(f"{camera}: {self._repeats.repeats[camera]} identical colour frames in a row: the camera "
-                             "is frozen; its frames are dropped until one differs")
+        if self._frozen(camera, rgb.tobytes()):
             return
         with self._lock:
             self._sync.add_rgb(camera, stamp, rgb)
         self._check()
+
+    def _frozen(self, camera: str, data) -> bool:
+        """Whether this colour frame is one more of a frozen camera's (then it is not to be used; said once in a while)."""
+        if not self._repeats.frozen(camera, data):
+            return False
+        self._note_error(f"{camera}: {self._repeats.repeats[camera]} identical colour frames in a row: the camera is "
+                         "frozen; its frames are dropped until one differs")
+        return True
 
     def _on_state(self, msg: JointState) -> None:
         self._state_monitor.tick(time.monotonic())
