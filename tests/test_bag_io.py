@@ -5,8 +5,10 @@ Messages are serialised with rosbags' typestore (real CDR, as rclpy's raw subscr
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import resource
 import shutil
 from pathlib import Path
 
@@ -323,6 +325,61 @@ def test_repair_writes_a_complete_copy_and_leaves_the_original_alone(tmp_path):
 def test_repairing_a_complete_bag_is_refused(tmp_path):
     with pytest.raises(BagError, match="is complete: nothing to repair"):
         repair_episode(recorded_bag(tmp_path / "ep", steps=1))
+
+
+# ------------------------------------------------------------------------------------------- disk full
+
+@contextlib.contextmanager
+def file_size_limit(max_bytes: int):
+    """No file of this process may grow past max_bytes (RLIMIT_FSIZE): a full disk, as one file meets it."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (max_bytes, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+
+
+def fill_until_refused(writer: EpisodeBagWriter, max_bytes: int, flush_every: int = 5) -> BagError:
+    with file_size_limit(max_bytes):
+        for step in range(100_000):
+            try:
+                write_steps(writer, step, 1, obs_size=(64, 48))
+                if step % flush_every == 0:
+                    writer.flush()
+            except BagError as exc:
+                return exc
+    raise AssertionError("the writer never refused")
+
+
+def test_a_write_failing_for_lack_of_space_is_a_bag_error_naming_the_bag_and_cause(tmp_path):
+    writer = new_writer(tmp_path / "ep", flush_period_s=3600)
+    error = fill_until_refused(writer, 300_000)
+    assert str(error).startswith(str(tmp_path / "ep"))
+    assert "recording failed: File too large writing ep.mcap" in str(error)
+
+
+def test_after_a_failed_write_the_bag_takes_nothing_more(tmp_path):
+    writer = new_writer(tmp_path / "ep", flush_period_s=3600)
+    fill_until_refused(writer, 300_000)
+    size = (tmp_path / "ep" / "ep.mcap").stat().st_size
+    with pytest.raises(BagError, match="not writable since an earlier write failed"):
+        write_steps(writer, 0, 1)
+    with pytest.raises(BagError, match="not writable"):
+        writer.close(success=True)
+    assert (tmp_path / "ep" / "ep.mcap").stat().st_size == size
+    assert not (tmp_path / "ep" / "metadata.yaml").exists()  # it would claim a complete bag
+
+
+def test_a_failed_recording_reads_back_up_to_its_last_flush_and_says_why_it_ended(tmp_path):
+    writer = new_writer(tmp_path / "ep", flush_period_s=3600)
+    fill_until_refused(writer, 300_000)
+    flushed = read_sidecar(tmp_path / "ep")["flushed"]["messages"]
+    episode = open_episode(tmp_path / "ep")
+    assert episode.state == "interrupted"
+    assert episode.recovery.reason == "recording failed: File too large writing ep.mcap (no metadata.yaml)"
+    assert episode.recovery.messages >= flushed > 0
+    assert sum(1 for _ in episode.messages()) == episode.recovery.messages
 
 
 # ------------------------------------------------------------------------------------------- bad input

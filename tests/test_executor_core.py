@@ -347,11 +347,51 @@ def test_states_that_arrive_late_in_a_burst_with_no_gap_in_their_stamps_do_not_s
     assert np.all(np.abs(np.diff(steps)) <= 5.0 * loop.dt**2 * 1.05)  # no stop in one command
 
 
-def test_a_gap_in_the_drivers_stamps_restarts_from_the_measured_arm():
+def test_a_gap_in_the_drivers_stamps_while_commands_go_on_stops_the_arm_within_its_limits():
+    # The driver's stamps skip 40 ticks (it stalled) while the executor kept streaming and the arm followed:
+    # the plan from before the gap is void, and the arm decelerates from the stream's own motion.
     loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
     loop.run(0.05)
-    loop.core.on_chunk(loop.now, loop.joint_chunk(0.5))
-    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now)
-    loop.core.on_joint_state(loop.now + loop.dt, loop.arm, measured_at_s=loop.now + 0.2)  # 40 ticks missing
+    loop.core.on_chunk(loop.now, loop.joint_chunk(1.0))
+    loop.run(0.3)
+    assert loop.results[-1].state == State.TRACKING
+    stamp = loop.now
+    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=stamp)
+    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=stamp + 0.2)  # 40 ticks missing
+    loop.run(0.01)
+    old = loop.joint_chunk(0.5, stamp=stamp - 0.05)  # from an observation before the gap
+    assert "before the executor started again" in loop.core.on_chunk(loop.now, old)
+    loop.run(1.5)  # a jerk-limited stop from full acceleration takes about a second
+    assert [r.state for r in loop.results[-302:]] == [State.HOLDING] * 302
+    positions = np.array(loop.commands)[:, 0]
+    acceleration = np.diff(positions, 2) / DT**2
+    assert np.abs(acceleration).max() <= 5.0 + 1e-3  # no stop in one command
+    assert np.ptp(positions[-20:]) < 1e-6  # and then still
+
+
+def test_a_restart_where_the_arm_still_is_at_its_last_command_keeps_the_gripper_closed_on_its_object():
+    # A closed gripper on a 2 cm object measures 2 cm: resuming from the measurement would open the grip.
+    loop = Loop()
+    loop.run(0.1)
+    commanded = loop.commands[-1].copy()
+    loop.run(0.3, states=False)  # joint states stop: nothing is sent
+    assert loop.results[-1].state == State.NO_STATE
+    loop.arm = commanded.copy()
+    loop.arm[6] = commanded[6] + 0.02
+    loop.run(0.1)
+    np.testing.assert_allclose(loop.commands[-1], commanded, atol=1e-9)
+
+
+def test_a_restart_after_the_arm_jumped_holds_where_it_now_is_and_never_drives_it_back():
+    # A sim reset mid-motion: the driver's stamps jump (the settling) and the arm is somewhere else.
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
     loop.run(0.05)
-    assert loop.results[-1].state == State.IDLE  # the plan from before the gap is gone
+    loop.core.on_chunk(loop.now, loop.joint_chunk(1.0))
+    loop.run(0.3)
+    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now)
+    loop.arm = np.array([*HOME_ARM_POSITIONS, 0.07])
+    loop.arm[1] += 0.1  # 0.1 rad: under the tracking-error hold, over what tracking lag explains
+    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now + 0.25)
+    loop.run(0.2)
+    np.testing.assert_allclose(loop.commands[-1], loop.arm, atol=1e-9)
+    assert loop.results[-1].state == State.IDLE

@@ -111,3 +111,77 @@ def test_a_scenario_with_an_unknown_fault_is_refused_by_name():
         Scenario("x", "made_up", "", Expect())
     with pytest.raises(KeyError, match="no fault scenario"):
         scenario("no_such_scenario")
+
+
+# -- the recorder scenarios' judge: the bag against the fault's time ---------------------------------------
+def _recorded_run(tmp_path, fault_clock_s: float):
+    from ssm_vla_policy.faults.runner import FaultRun
+    from synthetic_bags import Recipe, write_episode
+
+    bag = write_episode(tmp_path / "ep", Recipe(steps=20, start_s=100.0))  # messages up to t = 102.0 s
+    return FaultRun(bag=str(bag), injected_clock_s=fault_clock_s)
+
+
+def test_a_bag_reading_back_to_within_the_flush_period_before_the_fault_is_judged_readable(tmp_path):
+    from ssm_vla_policy.faults.runner import judge_bag
+
+    checks, notes, figures = {}, [], {}
+    judge_bag(_recorded_run(tmp_path, 102.5), 1.5, checks, notes, figures)
+    assert checks == {"bag_readable": True}
+    assert figures["bag"]["readable_to_s_before_fault"] == pytest.approx(0.505, abs=0.01)
+    assert notes[0].startswith("the bag (complete) reads back to +0.50 s before the fault (bound 1.5 s)")
+
+
+def test_a_bag_ending_long_before_the_fault_is_not_readable_up_to_it(tmp_path):
+    from ssm_vla_policy.faults.runner import judge_bag
+
+    checks, notes, figures = {}, [], {}
+    judge_bag(_recorded_run(tmp_path, 110.0), 1.5, checks, notes, figures)
+    assert checks == {"bag_readable": False}
+
+
+def test_a_bag_that_does_not_open_fails_the_check_with_the_bags_own_error(tmp_path):
+    from ssm_vla_policy.faults.runner import judge_bag, FaultRun
+
+    checks, notes = {}, []
+    judge_bag(FaultRun(bag=str(tmp_path / "missing"), injected_clock_s=1.0), 1.5, checks, notes, {})
+    assert checks == {"bag_readable": False}
+    assert notes == [f"the bag does not read back: {tmp_path / 'missing'}: does not exist"]
+
+
+def test_the_soak_leaves_the_recorder_faults_to_the_scenario_runs():
+    from ssm_vla_policy.faults.soak import soak_scenarios
+
+    assert not any(s.records for s in soak_scenarios())
+    assert {s.fault for s in SCENARIOS if s.records} == {"kill_recorder", "recorder_disk_full"}
+
+
+def test_the_time_to_stop_grows_with_the_speed_the_stream_had_and_is_nothing_for_a_still_one():
+    monitor = CommandMonitor.for_piper()
+    still = [START.copy() for _ in range(40)]
+    slow = [START + [0.2 * DT * i, 0, 0, 0, 0, 0, 0] for i in range(40)]  # 0.2 rad/s on joint1
+    fast = [START + [1.0 * DT * i, 0, 0, 0, 0, 0, 0] for i in range(40)]
+    times = []
+    for t0, stream in ((0.0, still), (1.0, slow), (2.0, fast)):
+        _feed(monitor, stream, t0)
+        times.append(monitor.stopping_time_s(t0, t0 + 0.19))
+    a, j = monitor.limits.max_acceleration[0], monitor.limits.max_jerk[0]
+    assert times[0] == 0.0
+    assert times[1] == pytest.approx(0.2 / a + 2 * a / j)
+    assert times[2] == pytest.approx(1.0 / a + 2 * a / j)
+
+
+def test_a_task_lost_to_a_starved_graph_is_inconclusive_not_a_pass_or_a_fail():
+    from ssm_vla_policy.faults.runner import FaultRun, judge
+
+    run = FaultRun(episode_started_at=0.0, injected_at=1.0, cleared_at=1.0, ended_at=5.0, rejected_after=12,
+                   stale_before=2, stale_after=9)
+    result = judge(scenario("chunk_nan"), run, CommandMonitor.for_piper())
+    assert result.verdict == "INCONCLUSIVE" and not result.passed
+    assert "tripped 7 time(s) without a joint-state fault" in result.inconclusive
+    assert "task_done" not in result.checks and all(result.checks.values())
+    run.stale_after = run.stale_before  # no starvation: the lost task is the fault's
+    assert judge(scenario("chunk_nan"), run, CommandMonitor.for_piper()).verdict == "FAIL"
+    run.rejected_after = 0  # a judged check failed: a fail, whatever else could not be judged
+    run.stale_after = 9
+    assert judge(scenario("chunk_nan"), run, CommandMonitor.for_piper()).verdict == "FAIL"

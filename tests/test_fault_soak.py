@@ -34,3 +34,19 @@ def test_the_soak_draws_only_faults_one_long_running_expert_graph_can_take():
     kinds = {s.fault for s in soak_scenarios()}
     assert "kill_policy" not in kinds and "stop_policy" not in kinds
     assert {"drop_joint_states", "chunk_nan", "sim_reset", "restart_executor"} <= kinds
+
+
+def test_a_soak_violation_is_reported_with_its_episode_fault_and_time_from_the_fault():
+    from ssm_vla_policy.faults.command_monitor import LimitViolation
+    from ssm_vla_policy.faults.runner import FaultRun
+    from ssm_vla_policy.faults.soak import where
+
+    episodes = [{"episode": 1, "task": "open_drawer", "fault": "chunk_nan", "reset_at": 10.0,
+                 "run": FaultRun(injected_at=11.0, cleared_at=12.0)},
+                {"episode": 2, "task": "stack_blocks", "fault": "sim_reset_mid_motion", "reset_at": 20.0,
+                 "run": FaultRun(injected_at=21.5, cleared_at=21.5)}]
+    violation = LimitViolation(21.75, "jerk", 1, 760.5, 20.0)
+    assert where(violation, episodes) == ("jerk of joint2: 760.5 > 20: episode 2 (stack_blocks, sim_reset_mid_motion), "
+                                          "+0.25 s from the fault, which lasted 0.00 s")
+    assert where(LimitViolation(10.5, "jerk", 6, 57.0, 5.0), episodes).endswith(
+        "(open_drawer, chunk_nan), -0.50 s from the fault, which lasted 1.00 s")

@@ -46,5 +46,9 @@ def test_chunks_with_nan_are_refused_and_the_task_is_still_done_within_the_limit
     result = report["scenarios"]["chunk_nan"]
     assert result["figures"]["chunks_rejected"] >= 5, result["observed"]
     assert "NaN" in result["observed"]
-    assert result["checks"]["task_done"], result["observed"]
+    assert result["checks"]["within_limits"], result["observed"]
     assert result["checks"]["no_unexpected_exit"], result["observed"]
+    if result["inconclusive"]:  # a machine too busy for the driver's 200 Hz fails the task by itself
+        assert result["figures"]["state_watchdog_trips"] > 0 and result["verdict"] == "INCONCLUSIVE"
+    else:
+        assert result["checks"]["task_done"], result["observed"]

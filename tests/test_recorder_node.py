@@ -4,7 +4,9 @@ readable up to the last flush after SIGKILL."""
 from __future__ import annotations
 
 import json
+import resource
 import signal
+from pathlib import Path
 
 import pytest
 from rclpy.qos import qos_profile_sensor_data
@@ -176,6 +178,37 @@ def test_after_sigkill_everything_up_to_the_last_flush_reads_back_and_the_loss_i
     text = episode.recovery.describe(path)
     assert "recording was interrupted (no metadata.yaml)" in text and "all of them recovered" in text
     assert f"at most {FLUSH_S:g} s of messages" in text
+
+
+def fill_disk_mid_episode(processes, ros_node, tmp_path):
+    """A recording whose disk fills after 40 steps: the recorder's files may grow only 4 kB past that."""
+    proc = start_recorder(processes, ros_node, tmp_path)
+    pubs = Publishers(ros_node)
+    path = Path(call(ros_node, StartRecording, "start_recording", start_request()).bag_path)
+    pubs.publish(40)
+    spin_until(ros_node, lambda: False, 4 * FLUSH_S)
+    size = (path / f"{path.name}.mcap").stat().st_size
+    resource.prlimit(proc.pid, resource.RLIMIT_FSIZE, (size + 4096, resource.RLIM_INFINITY))
+    pubs.publish(200)
+    spin_until(ros_node, lambda: False, 4 * FLUSH_S)
+    return proc, path
+
+
+def test_a_full_disk_ends_the_episode_bag_readable_up_to_the_last_flush(processes, ros_node, tmp_path):
+    _, path = fill_disk_mid_episode(processes, ros_node, tmp_path)
+    episode = open_episode(path)
+    assert episode.recovery.reason == f"recording failed: File too large writing {path.name}.mcap (no metadata.yaml)"
+    stamps = [m.header.stamp.sec for _, _, m in episode.messages(["/joint_states_single"])]
+    assert stamps[:40] == list(range(1000, 1040)) and stamps == list(range(1000, 1000 + len(stamps)))
+
+
+def test_a_full_disk_is_reported_by_stop_recording_and_the_recorder_stays_up(processes, ros_node, tmp_path):
+    proc, path = fill_disk_mid_episode(processes, ros_node, tmp_path)
+    stopped = call(ros_node, StopRecording, "stop_recording", StopRecording.Request(outcome=1))
+    assert not stopped.success and stopped.bag_path == str(path)
+    assert "the recording had failed" in stopped.message and "File too large" in stopped.message
+    assert proc.poll() is None
+    assert call(ros_node, StartRecording, "start_recording", start_request()).success  # a new file fits again
 
 
 def test_an_unknown_compression_exits_with_a_one_line_error(processes, tmp_path):

@@ -182,6 +182,23 @@ def test_a_reset_during_motion_is_clean(realtime):
     assert abs(realtime.position()[0]) < 0.02  # back at home, not still heading for -0.4
 
 
+def test_a_command_stamped_before_a_reset_is_not_applied_to_the_new_episode(realtime):
+    realtime.enable_at_home()
+    reset = realtime.reset(["lift_blue_block"], 1, "A")
+    start = list(realtime.position())
+    late = JointState(name=list(DRIVER_JOINT_NAMES), position=[start[0] + 0.3, *start[1:]])
+    late.header.stamp = reset.status.header.stamp
+    late.header.stamp.sec -= 1  # sent for the arm before the reset teleported it
+    realtime.command_pub.publish(late)
+    realtime.spin(1.0)
+    assert realtime.position()[0] == pytest.approx(start[0], abs=2e-3)
+    fresh = JointState(name=list(DRIVER_JOINT_NAMES), position=[start[0] + 0.3, *start[1:]])
+    fresh.header.stamp = realtime.states[-1].header.stamp
+    realtime.command_pub.publish(fresh)
+    realtime.spin(1.0)
+    assert realtime.position()[0] == pytest.approx(start[0] + 0.3, abs=0.01)
+
+
 def test_the_driver_s_other_topics_are_published_as_the_driver_does(realtime):
     from piper_msgs.msg import PiperStatusMsg
 

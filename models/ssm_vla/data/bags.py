@@ -5,7 +5,7 @@ One bag per episode. A bag directory holds what `ros2 bag record` would write, p
     <bag>/metadata.yaml   rosbag2 metadata; custom_data[METADATA_KEY] holds the episode metadata as JSON
                           (written at the end: its absence means the recording was interrupted)
     <bag>/<bag>.mcap      the messages: raw CDR with their receive stamps, ROS 2 schemas, offered QoS
-    <bag>/episode.json    sidecar: state ("recording", "complete"), the episode metadata, and the message
+    <bag>/episode.json    sidecar: state ("recording", "complete", "failed"), the episode metadata, the message
                           counts per topic at the last flush (rewritten once per flush period)
 
 Public API, used by the recorder node and the dataset pipeline:
@@ -18,7 +18,8 @@ Public API, used by the recorder node and the dataset pipeline:
         .topics      {topic: TopicInfo(type, count)}
         .messages(topics=None)   yields (topic, stamp_ns, message) in file order, deserialised with the
                                  bag's own message definitions (rosbags; no ROS needed)
-        .state       "complete" | "interrupted" (recorder killed) | "damaged" (finished bag, broken file)
+        .state       "complete" | "interrupted" (recorder killed, or a write failed) | "damaged" (finished bag,
+                     broken file)
         .recovery    None, or a Recovery saying what was read back and what was lost
     check_episode(episode, required_topics) -> [BagError]    missing topics, image encodings and sizes,
                                                              stamps going backwards
@@ -30,9 +31,11 @@ Every failure is a BagError whose message names the bag, the topic where there i
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
+import struct
 import time
 from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
@@ -75,6 +78,11 @@ SIDECAR = "episode.json"
 SIDECAR_SCHEMA = 1
 COMPRESSIONS = ("none", "zstd")
 INFINITE = QosTime(9223372036, 854775807)  # RMW_DURATION_INFINITE, as rosbag2 writes it
+# What rosbags, mcap and the CDR decoder raise on a corrupt file or message: a flipped length asks for
+# terabytes (MemoryError), a file cut after its magic fails inside rosbags (TypeError), a flipped sequence
+# length runs off the buffer (struct.error). Beyond their own error classes they share no base.
+_CORRUPT = (AnyReaderError, ReaderError, McapError, SerdeError, OSError, ValueError, KeyError, IndexError, TypeError,
+            AttributeError, struct.error, MemoryError, OverflowError, EOFError)
 
 
 class BagError(Exception):
@@ -169,6 +177,7 @@ class EpisodeBagWriter:
         self._flushed: dict[str, Any] = {}
         self._last_flush = time.monotonic()
         self.closed = False
+        self.failure = ""  # why a write failed; the bag takes nothing more after one
         self._write_sidecar("recording")
 
     @property
@@ -191,7 +200,11 @@ class EpisodeBagWriter:
         connection = self._connections.get(topic)
         if connection is None:
             raise BagError(self.path, "not added to the bag before writing", topic)
-        self._writer.write(connection, stamp_ns, data)
+        self._check_writable()
+        try:
+            self._writer.write(connection, stamp_ns, data)
+        except OSError as exc:
+            self._fail(exc)
         self.counts[topic] += 1
         self.bytes[topic] += len(data)
         self.last_stamp_ns = stamp_ns
@@ -203,9 +216,39 @@ class EpisodeBagWriter:
 
     def flush(self) -> None:
         """Put everything written so far into the file and record the counts in the sidecar."""
-        _flush_mcap(self._writer)
-        self._last_flush = time.monotonic()
-        self._write_sidecar("recording")
+        self._check_writable()
+        try:
+            _flush_mcap(self._writer)
+            self._last_flush = time.monotonic()
+            self._write_sidecar("recording")
+        except OSError as exc:
+            self._fail(exc)
+
+    def _check_writable(self) -> None:
+        if self.failure:
+            raise BagError(self.path, f"not writable since an earlier write failed ({self.failure})")
+
+    def _fail(self, exc: OSError) -> None:
+        """A write failed (disk full, file-size limit, I/O error): the bag ends at what reached the file.
+
+        Nothing more is written to it: the summary and metadata.yaml would claim a complete bag, and a
+        retried write could land after a torn record. The sidecar says "failed" and why, where the disk
+        still takes that small file; what the last good flush wrote stays readable (open_episode scans it).
+        """
+        self.failure = f"{exc.strerror or exc} writing {self.mcap_path.name}"
+        storage = self._writer.storage
+        # rosbags would write the summary on close(): drop the handle as it is (the unflushed rest of its
+        # buffer has nowhere to go)
+        with contextlib.suppress(OSError):
+            if storage is not None:
+                storage.bio.close()
+        flushed = dict(self._flushed)
+        # if even the small sidecar does not fit, the last flush's stays: the bag still reads as interrupted
+        with contextlib.suppress(OSError):
+            _write_json_atomically(self.path / SIDECAR, {**self._sidecar("failed"), "flushed": flushed,
+                                                         "failure": self.failure})
+        raise BagError(self.path, f"recording failed: {self.failure}; nothing more is written to this bag, what "
+                                  f"the last flush wrote ({flushed.get('messages', 0)} messages) stays readable")
 
     def close(self, **outcome: Any) -> None:
         """Finish the bag: summary, metadata.yaml, sidecar state "complete".
@@ -214,12 +257,16 @@ class EpisodeBagWriter:
         """
         if self.closed:
             return
+        self._check_writable()
         try:
             self.metadata = dataclasses.replace(self.metadata, **outcome)
         except (TypeError, MetadataError) as exc:
             raise BagError(self.path, f"bad episode outcome: {exc}") from None
         self._writer.set_custom_data(METADATA_KEY, self.metadata.to_json())
-        self._writer.close()
+        try:
+            self._writer.close()
+        except OSError as exc:
+            self._fail(exc)
         self.closed = True
         self._write_sidecar("complete")
 
@@ -227,11 +274,13 @@ class EpisodeBagWriter:
         self._flushed = {"topics": dict(self.counts), "messages": sum(self.counts.values()),
                          "last_stamp_ns": self.last_stamp_ns, "wall_time_ns": time.time_ns(),
                          "file_bytes": self.mcap_path.stat().st_size if self.mcap_path.exists() else 0}
-        _write_json_atomically(self.path / SIDECAR, {
-            "sidecar_schema": SIDECAR_SCHEMA, "state": state, "metadata": self.metadata.to_dict(),
-            "storage": {"file": self.mcap_path.name, "compression": self.compression,
-                        "flush_period_s": self.flush_period_s},
-            "topics": self.topics, "flushed": self._flushed})
+        _write_json_atomically(self.path / SIDECAR, self._sidecar(state))
+
+    def _sidecar(self, state: str) -> dict:
+        return {"sidecar_schema": SIDECAR_SCHEMA, "state": state, "metadata": self.metadata.to_dict(),
+                "storage": {"file": self.mcap_path.name, "compression": self.compression,
+                            "flush_period_s": self.flush_period_s},
+                "topics": self.topics, "flushed": self._flushed}
 
 
 # ----------------------------------------------------------------------------------------------- reading
@@ -354,7 +403,10 @@ def _scan_records(path: Path, scan: _Scan) -> Iterator[Message]:
 def _typestore_from_schemas(bag: Path, schemas: Iterable[Schema]) -> Typestore:
     types: dict = {}
     for schema in schemas:
-        text = schema.data.decode("utf-8")
+        try:
+            text = schema.data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise BagError(bag, f"the bag's definition of {schema.name!r} is not UTF-8 text: {exc}") from None
         try:
             if schema.encoding == "ros2msg":
                 types.update(get_types_from_msg(text, schema.name))
@@ -364,10 +416,13 @@ def _typestore_from_schemas(bag: Path, schemas: Iterable[Schema]) -> Typestore:
                         types.update(get_types_from_idl(part.split("\n", 1)[1]))
             else:
                 raise BagError(bag, f"schema {schema.name!r} has encoding {schema.encoding!r}; expected ros2msg")
-        except TypesysError as exc:
+        except (TypesysError, *_CORRUPT) as exc:
             raise BagError(bag, f"cannot parse the bag's definition of {schema.name!r}: {exc}") from None
     store = get_typestore(Stores.EMPTY)
-    store.register(types)
+    try:
+        store.register(types)
+    except (TypesysError, *_CORRUPT) as exc:
+        raise BagError(bag, f"the bag's message definitions do not fit together: {exc}") from None
     return store
 
 
@@ -405,12 +460,12 @@ class Episode:
                 for connection, stamp, raw in reader.messages(connections=connections):
                     try:
                         message = reader.deserialize(raw, connection.msgtype)
-                    except (AnyReaderError, SerdeError, ValueError, IndexError) as exc:
+                    except _CORRUPT as exc:
                         raise BagError(self.path, f"message at {stamp} ns does not decode as "
                                                   f"{connection.msgtype}: {exc}", connection.topic) from None
                     yield connection.topic, stamp, message
-        except (AnyReaderError, ReaderError, McapError, OSError) as exc:
-            raise BagError(self.path, f"cannot read {self.mcap_path.name}: {exc}") from None
+        except _CORRUPT as exc:
+            raise BagError(self.path, f"cannot read {self.mcap_path.name}: {type(exc).__name__}: {exc}") from None
 
     def _messages_scanned(self, wanted: set[str]) -> Iterator[tuple[str, int, Any]]:
         scan = _Scan()
@@ -421,14 +476,18 @@ class Episode:
                 continue
             if store is None:  # every schema precedes the first message that uses it
                 store = _typestore_from_schemas(self.path, scan.schemas.values())
+            if channel.schema_id not in scan.schemas:
+                raise BagError(self.path, f"channel {channel.id} names schema {channel.schema_id}, which "
+                                          f"{self.mcap_path.name} does not hold", channel.topic)
             msgtype = scan.schemas[channel.schema_id].name
             if msgtype not in store.fielddefs:
                 store = _typestore_from_schemas(self.path, scan.schemas.values())
             try:
-                yield channel.topic, record.log_time, store.deserialize_cdr(record.data, msgtype)
-            except (SerdeError, ValueError, IndexError) as exc:
+                message = store.deserialize_cdr(record.data, msgtype)
+            except _CORRUPT as exc:
                 raise BagError(self.path, f"message at {record.log_time} ns does not decode as {msgtype}: {exc}",
                                channel.topic) from None
+            yield channel.topic, record.log_time, message
 
 
 def read_sidecar(path: str | Path) -> dict | None:
@@ -438,11 +497,36 @@ def read_sidecar(path: str | Path) -> dict | None:
         return None
     try:
         data = json.loads(sidecar.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         raise BagError(path, f"{SIDECAR} is unreadable: {exc}") from None
     if not isinstance(data, dict) or data.get("sidecar_schema") != SIDECAR_SCHEMA:
         raise BagError(path, f"{SIDECAR}: unknown sidecar schema {data.get('sidecar_schema') if isinstance(data, dict) else data!r}")
+    problem = _sidecar_problem(data)
+    if problem:
+        raise BagError(path, f"{SIDECAR}: {problem}")
     return data
+
+
+def _sidecar_problem(data: dict) -> str | None:
+    """What in a sidecar does not have the shape the writer gives it (None: all of it does). The reader of an
+    interrupted bag trusts it for the storage file's name and the counts at the last flush."""
+    storage, flushed = data.get("storage", {}), data.get("flushed", {})
+    if not isinstance(storage, dict):
+        return f"storage is a {type(storage).__name__}, expected an object"
+    name = storage.get("file", "")
+    if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
+        # A path would make the reader open a file outside the bag directory.
+        return f"storage.file {name!r} is not the name of a file in the bag directory"
+    period = storage.get("flush_period_s")
+    if period is not None and not (isinstance(period, (int, float)) and not isinstance(period, bool) and period > 0):
+        return f"storage.flush_period_s {period!r} is not a positive number"
+    if not isinstance(flushed, dict):
+        return f"flushed is a {type(flushed).__name__}, expected an object"
+    topics = flushed.get("topics", {})
+    if not isinstance(topics, dict) or not all(isinstance(t, str) and isinstance(n, int) and not isinstance(n, bool)
+                                               and n >= 0 for t, n in topics.items()):
+        return f"flushed.topics {str(topics)[:80]} is not a count per topic"
+    return None
 
 
 def _bag_info(path: Path) -> dict | None:
@@ -451,15 +535,34 @@ def _bag_info(path: Path) -> dict | None:
         return None
     try:
         info = yaml.safe_load(meta_path.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
-    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
-        raise BagError(path, f"metadata.yaml is unreadable: {exc}") from None
+    except (OSError, ValueError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise BagError(path, f"metadata.yaml is unreadable: {type(exc).__name__}: {exc}") from None
+    if not isinstance(info, dict):
+        raise BagError(path, f"metadata.yaml: rosbag2_bagfile_information is a {type(info).__name__}, expected a "
+                             "mapping")
+    for key, kind in (("custom_data", dict), ("relative_file_paths", list), ("topics_with_message_count", list)):
+        if info.get(key) is not None and not isinstance(info[key], kind):
+            raise BagError(path, f"metadata.yaml: {key} is a {type(info[key]).__name__}, expected a {kind.__name__}")
     return info
+
+
+def _listed_counts(path: Path, info: dict) -> dict[str, int]:
+    """Messages per topic as metadata.yaml lists them (what a damaged bag is measured against)."""
+    try:
+        return {str(t["topic_metadata"]["name"]): int(t["message_count"])
+                for t in info.get("topics_with_message_count") or []}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BagError(path, f"metadata.yaml: topics_with_message_count is malformed ({type(exc).__name__}: "
+                             f"{exc})") from None
 
 
 def _metadata(path: Path, info: dict | None, sidecar: dict | None) -> EpisodeMetadata:
     custom = (info or {}).get("custom_data") or {}
     try:
         if METADATA_KEY in custom:
+            if not isinstance(custom[METADATA_KEY], str):
+                raise MetadataError(f"{path}: metadata.yaml custom_data[{METADATA_KEY!r}] is a "
+                                    f"{type(custom[METADATA_KEY]).__name__}, expected JSON text")
             return EpisodeMetadata.from_json(custom[METADATA_KEY], where=f"{path}: metadata.yaml custom_data")
         if sidecar is not None:
             return EpisodeMetadata.from_dict(sidecar.get("metadata"), where=f"{path}: {SIDECAR}")
@@ -473,8 +576,8 @@ def _mcap_file(path: Path, info: dict | None, sidecar: dict | None) -> Path:
         if info.get("storage_identifier") != "mcap":
             raise BagError(path, f"storage {info.get('storage_identifier')!r} is not mcap")
         files = info.get("relative_file_paths") or []
-        if len(files) != 1:
-            raise BagError(path, f"expected one storage file, metadata.yaml lists {len(files)}")
+        if len(files) != 1 or not isinstance(files[0], str):
+            raise BagError(path, f"expected one storage file, metadata.yaml lists {files!r}"[:200])
         name = Path(files[0]).name
     elif sidecar is not None:
         name = sidecar.get("storage", {}).get("file", f"{path.name}.mcap")
@@ -501,12 +604,16 @@ def open_episode(path: str | Path) -> Episode:
             with AnyReader([path]) as reader:
                 topics = {name: TopicInfo(t.msgtype or "", t.msgcount) for name, t in reader.topics.items()}
             return Episode(path, metadata, topics, "complete", None, mcap_path)
-        except (AnyReaderError, ReaderError, McapError, OSError, ValueError, KeyError) as exc:
-            failure = f"{mcap_path.name} is unreadable although metadata.yaml says the recording finished ({exc})"
-        expected = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in info.get("topics_with_message_count", [])}
+        except _CORRUPT as exc:
+            failure = (f"{mcap_path.name} is unreadable although metadata.yaml says the recording finished "
+                       f"({type(exc).__name__}: {exc})")
+        expected = _listed_counts(path, info)
         return _recover(path, metadata, mcap_path, "damaged", failure, expected, "metadata.yaml", None)
     flushed = (sidecar or {}).get("flushed") or {}
-    reason = "recording was interrupted (no metadata.yaml" + ("" if sidecar else f", no {SIDECAR}") + ")"
+    if (sidecar or {}).get("state") == "failed":
+        reason = f"recording failed: {sidecar.get('failure') or 'no reason recorded'} (no metadata.yaml)"
+    else:
+        reason = "recording was interrupted (no metadata.yaml" + ("" if sidecar else f", no {SIDECAR}") + ")"
     return _recover(path, metadata, mcap_path, "interrupted", reason,
                     flushed.get("topics") if sidecar else None, "the recorder's last flush",
                     (sidecar or {}).get("storage", {}).get("flush_period_s"))

@@ -130,7 +130,12 @@ def extract_episode(episode, control_period_s: float, action_space: str,
             observations.append(msg)
         elif topic == command_topic:
             if GRIPPER_JOINT_NAME in msg.name:
-                commands.append((stamp, float(msg.position[list(msg.name).index(GRIPPER_JOINT_NAME)])))
+                at = list(msg.name).index(GRIPPER_JOINT_NAME)
+                # A corrupt command would put NaN (or nothing) into the gripper column of every action after it.
+                if at >= len(msg.position) or not np.isfinite(msg.position[at]):
+                    raise _problem(source, topic, f"command at {stamp:.3f} s has no finite {GRIPPER_JOINT_NAME} "
+                                                  f"position ({len(msg.position)} positions for {len(msg.name)} names)")
+                commands.append((stamp, float(msg.position[at])))
         else:
             statuses.append((stamp, msg))
     episode_id = statuses[-1][1].episode_id

@@ -5,7 +5,8 @@ Driver side (as piper_ctrl_single_node): publishes joint_states_single and joint
 (piper_msgs/PiperStatusMsg; faults can be injected with the fault_* parameters) at 200 Hz, and
 end_pose / end_pose_stamped (link6 flange in base_link, from the description's kinematics); takes
 joint_ctrl_single (see driver_interface.py for the rules) and enable_flag, ignoring commands until
-enabled and holding the last target when commands stop.
+enabled and holding the last target when commands stop. Commands stamped before the latest episode reset
+are ignored too: they were sent for the arm as it was before the reset teleported it.
 
 Sim side: RGB (rgb8) + metric depth (32FC1) + CameraInfo per camera, stamped with the camera's
 optical frame id (scene_camera_optical_frame, wrist_camera_optical_frame: frames of the robot
@@ -206,6 +207,8 @@ class SimBridgeNode(Node):
         self._episode_id = 0
         self._run: EpisodeRun | None = None
         self._accepted = self._rejected = self._ignored = 0
+        self._predating = 0  # commands stamped before the current episode's reset, ignored
+        self._episode_start_s = 0.0  # sim time the current episode started (its reset done)
         self._last_rejection = ""
         self._odd_layouts, self._last_odd_layout = 0, ""  # accepted commands not laid out joint1..joint6, gripper
         self._render_error = ""
@@ -282,6 +285,16 @@ class SimBridgeNode(Node):
                     self._ignored += 1
                     if self._ignored == 1 or self._ignored % 200 == 0:
                         self.get_logger().warn(f"ignoring joint commands until enabled ({self._ignored} so far)")
+                    return
+                stamp_s = to_seconds(msg.header.stamp)
+                if stamp_s and stamp_s < self._episode_start_s:
+                    # Sent before the reset teleported the arm (in flight meanwhile): applied, it would drive the
+                    # arm back toward where the last episode had it. A real arm never jumps like this; the sim's does.
+                    self._predating += 1
+                    if self._predating == 1 or self._predating % 200 == 0:
+                        self.get_logger().warn(
+                            f"ignoring a joint command stamped {stamp_s:.3f} s, before the episode's reset at "
+                            f"{self._episode_start_s:.3f} s ({self._predating} so far)")
                     return
                 target = parse_joint_command(msg.name, msg.position, msg.velocity, msg.effort,
                                              self._world.description, self._world.target)
@@ -364,6 +377,7 @@ class SimBridgeNode(Node):
             self._world.skip_ticks((-(self._world.tick + settle)) % self._camera_every)
             self._run = EpisodeRun(self._world, self._suite, spec, start_pose=self._start_pose)
             self._run.start()
+            self._episode_start_s = self._world.sim_time
             self._unanswered.clear()  # frames of the last episode: the policy drops them
             self._episode_id += 1
             self._variant = variant
@@ -539,7 +553,7 @@ class SimBridgeNode(Node):
                 WARN if self._rejected else OK, "sim_bridge: commands",
                 self._last_rejection or ("enabled" if self._enabled else "disabled: commands ignored"),
                 {"enabled": str(self._enabled).lower(), "accepted": self._accepted, "rejected": self._rejected,
-                 "ignored_while_disabled": self._ignored})
+                 "ignored_while_disabled": self._ignored, "ignored_from_before_the_reset": self._predating})
         cameras = diagnostic_status(ERROR if self._render_error else OK, "sim_bridge: cameras",
                                     self._render_error or "rendering", {"every_ticks": self._camera_every})
         layout = diagnostic_status(WARN if self._odd_layouts else OK, "sim_bridge: command layout",

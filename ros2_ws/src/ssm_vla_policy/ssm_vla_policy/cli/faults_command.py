@@ -38,6 +38,8 @@ def _listing() -> CommandResult:
 def _handler(args: argparse.Namespace) -> CommandResult:
     if args.list:
         return _listing()
+    if args.fuzz:
+        return _fuzz(args)
     require_simulator("faults")
     if args.soak:
         return _soak(args)
@@ -56,17 +58,19 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         result = run_scenario(run, out / run.name, str(checkpoint), camera_size, echo=sys.stderr if args.verbose
                               else None)
         results[run.name] = result
-        print(f"    {'PASS' if result.passed else 'FAIL'}: {result.observed}", file=sys.stderr, flush=True)
+        print(f"    {result.verdict}: {result.observed}", file=sys.stderr, flush=True)
     report = {"ok": all(r.passed for r in results.values()),
               "scenarios": {name: r.as_json() for name, r in results.items()},
               "passed": sum(r.passed for r in results.values()), "total": len(results),
+              "inconclusive": sum(bool(r.inconclusive) for r in results.values()),
               "policy": "expert" if not model else str(checkpoint), "checkpoint_for_policy_faults": str(checkpoint),
               "wall_s": round(time.monotonic() - started, 1), "logs": str(out)}
     (out / "faults.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     if args.report:
         report["report"] = str(write_report(Path(args.report), results, out))
-    lines = [f"{'PASS' if r.passed else 'FAIL'}  {name:28s} {r.observed}" for name, r in results.items()]
-    lines.append(f"{report['passed']}/{report['total']} scenarios passed in {report['wall_s']:.0f} s; logs in {out}"
+    lines = [f"{r.verdict:12s}  {name:28s} {r.observed}" for name, r in results.items()]
+    lines.append(f"{report['passed']}/{report['total']} scenarios passed ({report['inconclusive']} inconclusive) in "
+                 f"{report['wall_s']:.0f} s; logs in {out}"
                  + (f"; report {report['report']}" if args.report else ""))
     return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
 
@@ -86,6 +90,41 @@ def _soak(args: argparse.Namespace) -> CommandResult:
             f"violations, {report['executor_holds']} holds; RSS growth (MB/h, second half): {growth}; "
             f"plot {report['plot']}; {out / 'soak.json'}")
     return CommandResult(report, text, exit_code=0 if report["ok"] else 1)
+
+
+def _fuzz(args: argparse.Namespace) -> CommandResult:
+    """Corrupted messages through the nodes' validation and broken bags through `dataset build`: a table of
+    accepted / refused / defects per target and corruption class (no graph, no simulator)."""
+    from ssm_vla_policy.faults import fuzz_bags, fuzz_messages
+    from ssm_vla_policy.faults.fuzz_targets import targets
+
+    def say(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
+    started = time.monotonic()
+    combos = 50 if args.cases is None else args.cases
+    messages = fuzz_messages.sweep(targets(), args.seed, combos, progress=say)
+    out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="ssm-vla-fuzz-"))
+    valid = fuzz_bags.write_small_episode(out / "valid_bag")
+    cases = fuzz_bags.bag_cases(valid, args.seed, flips=max(1, combos // 5), truncations=max(4, combos))
+    say(f"bags: {len(cases)} cases")
+    bags = fuzz_bags.sweep_bags(valid, out, cases, progress=say)
+    rows = {**{f"{t}": r for t, r in fuzz_messages.table(messages).items()},
+            "dataset_build": fuzz_bags.bag_table(bags)}
+    outcomes = ("accepted", "refused", "unnamed", "bad_output", "crashed", "slow", "unrepresentable")
+    defects = sum(r.get(o, 0) for by_kind in rows.values() for r in by_kind.values() for o in fuzz_messages.DEFECTS)
+    report = {"ok": defects == 0, "seed": args.seed, "cases": len(messages) + len(bags), "defects": defects,
+              "wall_s": round(time.monotonic() - started, 1), "table": rows, "bags_in": str(out)}
+    lines = [f"{'target':26s} {'corruption class':44s} " + " ".join(f"{o[:6]:>6s}" for o in outcomes)
+             + "  first refusal (or defect)"]
+    for target, by_kind in rows.items():
+        for kind, row in by_kind.items():
+            example = row["defect"] or row["example"]
+            lines.append(f"{target:26s} {kind[:44]:44s} " + " ".join(f"{row.get(o, 0):6d}" for o in outcomes)
+                         + f"  {example[:140]}")
+    lines.append(f"{report['cases']} cases, {defects} defects (unnamed, bad_output, crashed, slow) in "
+                 f"{report['wall_s']:.0f} s (seed {args.seed})")
+    return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
 
 
 def _with_model(scenario):
@@ -114,7 +153,13 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--list", action="store_true", help="list the scenarios and their promises")
     parser.add_argument("--soak", type=float, metavar="MINUTES", help="one graph for MINUTES: episodes back to back, "
                         "a random fault in each, limits checked throughout, each node's RSS and CPU sampled")
-    parser.add_argument("--seed", type=int, default=0, help="--soak: seed of the fault draw")
+    parser.add_argument("--seed", type=int, default=0, help="--soak: seed of the fault draw; --fuzz: of the "
+                                                            "random combinations, flips and offsets")
+    parser.add_argument("--fuzz", action="store_true", help="sweep corrupted Observation, ActionChunk, JointState "
+                        "and Image messages through the nodes' validation, and broken bags through dataset build; "
+                        "print accepted/refused/defects per corruption class (no graph)")
+    parser.add_argument("--cases", type=int, metavar="N", help="--fuzz: random combinations per target (default "
+                        "50); also scales the bag flips (N/5 per size) and swept truncations (N)")
     parser.add_argument("--policy", default="expert", help="'expert' (the bridge's scripted expert, default) or a "
                                                            "checkpoint: the policy every scenario runs with")
     parser.add_argument("--checkpoint", default=DEFAULT_POLICY, help="with --policy expert: the checkpoint of the "

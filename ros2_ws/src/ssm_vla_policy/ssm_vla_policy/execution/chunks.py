@@ -16,6 +16,12 @@ from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics
 
 FLOAT32_SLACK_M = 1e-6
+# Every row is planned (IK) under the executor's lock, where the control loop waits: ~0.5 ms a row, so a
+# million-row chunk stalled the arm for minutes. The stack's policies send 10 rows; 100 are 10 s at 10 Hz.
+MAX_HORIZON = 100
+# Ruckig fails inside the control cycle (ValueError, not a refusal) on a row days apart; the stack's rows
+# are 0.1 s apart, and a row a few seconds apart is no control period anyone means.
+MAX_CONTROL_PERIOD_S = 5.0
 
 
 class ChunkRejected(ValueError):
@@ -40,6 +46,13 @@ class PlannedChunk:
     tcp: np.ndarray  # (horizon, 3) TCP positions the targets reach (for visualisation)
 
 
+def chunk_from_message(msg) -> Chunk:
+    """The Chunk of an ssm_vla_msgs/ActionChunk (or anything with its fields), as the executor receives it."""
+    stamp, period = msg.header.stamp, msg.control_period
+    return Chunk(stamp.sec + stamp.nanosec * 1e-9, msg.action_space, int(msg.horizon), int(msg.action_dim),
+                 period.sec + period.nanosec * 1e-9, np.asarray(msg.actions, dtype=float))
+
+
 def check_timing(chunk: Chunk, now_s: float, max_age_s: float, max_future_s: float) -> None:
     age = now_s - chunk.stamp_s
     if age > max_age_s:
@@ -48,6 +61,8 @@ def check_timing(chunk: Chunk, now_s: float, max_age_s: float, max_future_s: flo
         raise ChunkRejected(f"chunk is stamped {-age:.3f} s in the future")
     if not (np.isfinite(chunk.period_s) and chunk.period_s > 0):
         raise ChunkRejected(f"control period {chunk.period_s} s is not positive")
+    if chunk.period_s > MAX_CONTROL_PERIOD_S:
+        raise ChunkRejected(f"control period {chunk.period_s:g} s is longer than {MAX_CONTROL_PERIOD_S:g} s")
 
 
 def unpack(chunk: Chunk) -> tuple[ActionSpace, np.ndarray]:
@@ -57,6 +72,8 @@ def unpack(chunk: Chunk) -> tuple[ActionSpace, np.ndarray]:
         raise ChunkRejected(exc.args[0]) from None
     if chunk.action_dim != space.dim:
         raise ChunkRejected(f"{space.name} has {space.dim} dims, the chunk says {chunk.action_dim}")
+    if chunk.horizon > MAX_HORIZON:
+        raise ChunkRejected(f"horizon {chunk.horizon} is more than the {MAX_HORIZON} rows the executor plans")
     flat = np.asarray(chunk.actions, dtype=float)
     if chunk.horizon < 1 or flat.size != chunk.horizon * chunk.action_dim:
         raise ChunkRejected(f"{flat.size} values for horizon {chunk.horizon} x dim {chunk.action_dim}")

@@ -37,7 +37,15 @@ from ssm_vla_policy.execution.trajectory import (
 )
 
 HOME_DURATION_S = 4.0  # go-home move: slow, one waypoint
+# Contact pushes a joint a little past a limit (the sim does, by hundredths of a radian); this far past, the
+# value is a corrupt message or a broken encoder, not where the arm is.
+IMPLAUSIBLE_BEYOND_LIMIT_RAD = 0.5
+IMPLAUSIBLE_BEYOND_GRIPPER_M = 0.02
 SLOWEST_COMMAND_PERIOD_S = 0.05  # 20 Hz: slower, a 10 Hz chunk's rows are no longer followed
+# A restart resumes from the last command while the measured arm is this close to it on every joint (it is where
+# the stream left it); farther, something else moved it (a sim reset, a push) and the restart holds where it is.
+# Tracking lag in the sim is a few mrad at full speed; the tracking-error hold trips at 0.2 rad.
+RESUME_AT_COMMAND_WITHIN_RAD = 0.05
 
 
 class State(enum.Enum):
@@ -114,15 +122,22 @@ class ExecutorCore:
         self._last_stamp_s: float | None = None  # the driver's stamp of the newest state, when it has one
         self._sent: deque[np.ndarray] = deque(maxlen=2)  # the last two commands, for the safety rules
         self._needs_reset = True
+        self._states_missed = False  # the driver's stamps had a gap: states went missing (on_joint_state)
+        self._last_sent_s = float("-inf")  # when the last command was made
         self._restarted_s = float("-inf")  # when the executor last started again from the measured arm
         self.firmware = Verdict(Severity.OK, "")  # the newest arm_status verdict
 
     # -- inputs -------------------------------------------------------------------------------
-    def on_joint_state(self, now_s: float, positions: np.ndarray, measured_at_s: float | None = None) -> None:
-        """A measured state arriving at now_s; measured_at_s: the driver's stamp of it, if it has one."""
+    def on_joint_state(self, now_s: float, positions: np.ndarray, measured_at_s: float | None = None) -> str | None:
+        """A measured state arriving at now_s; measured_at_s: the driver's stamp of it, if it has one.
+
+        Returns why the state was ignored (then it counts as no state: the watchdog is not fed), or None."""
         positions = np.asarray(positions, dtype=float)
         if positions.shape != (7,) or not np.all(np.isfinite(positions)):
-            return  # never fed to the watchdog: a malformed state counts as no state
+            return f"joint state of shape {positions.shape} with NaN/Inf positions: ignored"
+        implausible = self._implausible(positions)
+        if implausible:
+            return implausible
         # States went missing when the driver's stamps have a gap. Arrival times have one too when only this process
         # was held up (the states then come in a burst, none lost): that is the watchdog's business, not a reason
         # to drop the plan and stop a moving arm in one command.
@@ -134,11 +149,27 @@ class ExecutorCore:
             self._last_stamp_s = measured_at_s
         if self._history and gap > self.config.safety.state_timeout_s:
             # States went missing (a driver stall, a sim reset): whatever was planned from the old ones is
-            # void; start again from where the arm now is, as after the state watchdog.
-            self._needs_reset = True
+            # void. The next cycle stops the arm from where the stream is, or holds where a jump took it.
+            self._states_missed = True
             self._drop_chunks()
         self._history.append((now_s, positions))
         self.safety.state_watchdog.feed(now_s)
+        return None
+
+    def _implausible(self, positions: np.ndarray) -> str | None:
+        """Why positions cannot be a measurement of this arm (None: they can). A hold starts from the measured
+        arm clamped into its limits: a corrupt 1e30 rad would have sent a joint to its limit in one command."""
+        for i, limits in enumerate(self.description.arm):
+            if not limits.lower - IMPLAUSIBLE_BEYOND_LIMIT_RAD <= positions[i] <= limits.upper + \
+                    IMPLAUSIBLE_BEYOND_LIMIT_RAD:
+                return (f"joint state position of joint{i + 1} {positions[i]:g} rad is more than "
+                        f"{IMPLAUSIBLE_BEYOND_LIMIT_RAD:g} rad outside its limits [{limits.lower}, {limits.upper}]: "
+                        "not a measurement of this arm; ignored")
+        top = self.description.gripper_max_opening
+        if not -IMPLAUSIBLE_BEYOND_GRIPPER_M <= positions[6] <= top + IMPLAUSIBLE_BEYOND_GRIPPER_M:
+            return (f"joint state gripper position {positions[6]:g} m is outside [0, {top}] by more than "
+                    f"{IMPLAUSIBLE_BEYOND_GRIPPER_M:g} m: not a measurement of this arm; ignored")
+        return None
 
     def on_arm_status(self, status: ArmStatus) -> Verdict:
         """The firmware's own status: an e-stop finding latches the e-stop, a hold finding holds while it lasts,
@@ -213,6 +244,17 @@ class ExecutorCore:
             self._drop_chunks()
             self.state = State.NO_STATE
             return CycleResult(State.NO_STATE, None, [stale], stale.detail)
+        if self._states_missed:
+            self._states_missed = False
+            streaming = now_s - self._last_sent_s <= 2.5 * self.period_s
+            if streaming and not self._needs_reset and self._at_last_command(measured):
+                # The stream went on meanwhile and the arm followed it: decelerate from the stream's own state
+                # within the jerk limits. Starting over at the measured arm would stop a moving arm in one command.
+                self._stop(State.HOLDING)
+                self._restarted_s = now_s
+                reason = "joint states went missing: stopping, then starting again from here"
+            else:
+                self._needs_reset = True
         if not self._needs_reset:
             drift = check_tracking(measured[:6], self._sent[-1][:6], self.config.safety.max_tracking_error_rad)
             if drift is not None:  # moved by something else: plan again from where the arm is, and hold
@@ -225,7 +267,7 @@ class ExecutorCore:
         if self._needs_reset:
             # Hold where the arm is, but never outside its limits: contact can push a joint past one (the sim
             # does), and a hold there would be refused by the driver on every cycle.
-            start = self._within_limits(measured)
+            start = self._resume_point(measured)
             self.trajectory.reset(start)
             self._sent.clear()
             self._sent.extend([start.copy(), start.copy()])
@@ -276,6 +318,7 @@ class ExecutorCore:
             command = held
             reason = "; ".join(str(v) for v in violations) or reason
         self._sent.append(command.copy())
+        self._last_sent_s = now_s
         return CycleResult(self.state, command if self.safety.sends_commands else None, noted + violations, reason)
 
     # -- helpers ------------------------------------------------------------------------------
@@ -291,6 +334,19 @@ class ExecutorCore:
             out[i] = min(max(out[i], limits.lower), limits.upper)
         out[6] = min(max(out[6], 0.0), self.description.gripper_max_opening)
         return out
+
+    def _at_last_command(self, measured: np.ndarray) -> bool:
+        last = self._sent[-1] if self._sent else None
+        return last is not None and float(np.max(np.abs(measured[:6] - last[:6]))) <= RESUME_AT_COMMAND_WITHIN_RAD
+
+    def _resume_point(self, measured: np.ndarray) -> np.ndarray:
+        """Where a restart holds, at rest: the last command while the arm is still there, so the stream does not
+        jump and the gripper keeps its grip (a grasping gripper measures the object's width, and commanding
+        that would let go); else the measured arm: something else moved it, and the hold is where it now is,
+        never a drive back."""
+        if self._at_last_command(measured):
+            return self._within_limits(self._sent[-1])
+        return self._within_limits(measured)
 
     def _follow(self, now_s: float) -> None:
         times, positions = self.aggregator.targets(now_s)

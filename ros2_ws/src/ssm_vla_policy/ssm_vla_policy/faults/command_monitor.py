@@ -207,6 +207,17 @@ class CommandMonitor:
             return None
         return start if until_s - start >= still_for_s else None
 
+    def stopping_time_s(self, start_s: float, end_s: float) -> float:
+        """An upper bound on the time the executor's jerk-limited stop takes from the fastest the stream moved in
+        [start_s, end_s]: per DoF v/a to shed the speed, plus 2a/j to swing the acceleration from +a to -a and
+        back to 0 (a stop may begin while the arm still accelerates)."""
+        lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)
+        if hi - lo < 2:
+            return 0.0
+        speed = np.max(np.abs(np.diff(np.array(self.commands[lo:hi]), axis=0)), axis=0) / self.period_s
+        a, j = self.limits.max_acceleration, self.limits.max_jerk
+        return float(np.max(np.where(speed > STILL_RAD / self.period_s, speed / a + 2 * a / j, 0.0)))
+
     def moved_between(self, start_s: float, end_s: float) -> bool:
         """Whether any two consecutive commands in [start_s, end_s] differ (the arm was driven)."""
         lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)

@@ -27,7 +27,7 @@ def plot_scenario(result, path: Path) -> Path | None:
         ax.axvline(t, color="black", lw=0.5)
     ax.set_xlabel("wall time (s)")
     ax.set_ylabel("command (rad)")
-    ax.set_title(f"{result.name}: {'PASS' if result.passed else 'FAIL'}", fontsize=10)
+    ax.set_title(f"{result.name}: {result.verdict}", fontsize=10)
     ax.legend(fontsize=7, ncol=4, loc="upper right")
     fig.tight_layout()
     fig.savefig(path)
@@ -38,7 +38,8 @@ def plot_scenario(result, path: Path) -> Path | None:
 def markdown_table(results: dict) -> str:
     lines = ["| scenario | promise | observed | pass |", "|---|---|---|---|"]
     for name, r in results.items():
-        lines.append(f"| {name} | {r.promise} | {r.observed} | {'yes' if r.passed else '**no**'} |")
+        verdict = {"PASS": "yes", "INCONCLUSIVE": "inconclusive", "FAIL": "**no**"}[r.verdict]
+        lines.append(f"| {name} | {r.promise} | {r.observed} | {verdict} |")
     return "\n".join(lines) + "\n"
 
 

@@ -17,14 +17,19 @@ FAULT_KINDS = (
     "kill_policy", "stop_policy",
     "chunk_flood", "chunk_nan", "chunk_huge", "chunk_wrong_space", "chunk_stale", "chunk_future",
     "restart_executor",
+    "kill_recorder", "recorder_disk_full",
 )
+RECORDER_FAULTS = ("kill_recorder", "recorder_disk_full")
+STATE_FAULTS = ("drop_joint_states", "nan_joint_state", "joint_state_missing_joint")  # the executor sees no state
 
 
 @dataclass(frozen=True)
 class Expect:
     """What must happen; None/False: not checked."""
 
-    hold_within_s: float | None = None  # the command stream holds (still, or silent) this soon after the fault
+    # the command stream holds (still, or silent) this soon after the fault; where the executor stops a moving arm
+    # the judge adds the time its jerk-limited stop takes from the speed the arm had
+    hold_within_s: float | None = None
     silent: bool = False  # no command at all while the fault lasts (after the first 0.15 s)
     rejected_chunks: int = 0  # at least this many chunks refused by the executor (its own counter)
     # after the fault clears, the executor drives the arm again this soon (it takes the policy's chunks again).
@@ -33,6 +38,10 @@ class Expect:
     moves_again_within_s: float | None = None
     restarted_node: str = ""  # this node was restarted by the scenario and must be up again at the end
     episode_succeeds: bool = False  # judged only where a fault must not disturb the task at all
+    # the episode's bag reads back up to this close (s) before the fault: the recorder's flush period and slack
+    bag_readable_to_s: float | None = None
+    recording_failure_reported: bool = False  # the recorder stays up and says the recording failed (diagnostics
+    # and stop_recording's answer)
 
 
 @dataclass(frozen=True)
@@ -52,11 +61,16 @@ class Scenario:
     @property
     def relayed(self) -> tuple[str, ...]:
         """The streams the injector must stand between for this fault ("joint_states", camera names)."""
-        if self.fault in ("drop_joint_states", "nan_joint_state", "joint_state_missing_joint"):
+        if self.fault in STATE_FAULTS:
             return ("joint_states",)
         if self.fault in ("drop_camera", "freeze_camera", "camera_stamps_back"):
             return (self.target,)
         return ()
+
+    @property
+    def records(self) -> bool:
+        """The episode is recorded (the recorder is part of the graph)."""
+        return self.fault in RECORDER_FAULTS
 
     def __post_init__(self) -> None:
         if self.fault not in FAULT_KINDS:
@@ -67,9 +81,11 @@ class Scenario:
 
 # A chunk runs out 1 s after its observation (10 rows of 0.1 s), the chunk watchdog trips after 0.5 s without
 # one, the state watchdog after 0.05 s without a joint state (ExecutorConfig, SafetyConfig).
-_AFTER_LAST_CHUNK_S = 0.5 + 0.3  # chunk watchdog, plus the deceleration and a camera period of slack
+# chunk watchdog, a camera period and scheduling slack; the judge adds the stop's own time from the arm's speed
+_AFTER_LAST_CHUNK_S = 0.5 + 0.1 + 0.1
 _AFTER_LAST_STATE_S = 0.05 + 0.1  # state watchdog, plus scheduling slack
 _MOVES_AGAIN_S = 2.0  # a camera period for the next observation, the chunk, and the trajectory starting
+_BAG_FLUSH_S = 1.0 + 0.5  # the recorder's flush period (recorder flush_period_s), plus scheduling slack
 
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario("camera_stops", "drop_camera", "No observation without the wrist camera: the executor holds once "
@@ -123,6 +139,14 @@ SCENARIOS: tuple[Scenario, ...] = (
              "the new one starts holding at the measured arm (no old chunk replayed) and moves again on new chunks.",
              # a new executor process takes ~4 s on 2 cores to import, load the robot model and hear the driver
              Expect(moves_again_within_s=10.0, restarted_node="executor"), duration_s=0.0, target="executor"),
+    Scenario("recorder_killed", "kill_recorder", "The recorder SIGKILLed mid-episode: its bag reads back up to its "
+             "last flush before the kill, and the arm and the task go on undisturbed.",
+             Expect(bag_readable_to_s=_BAG_FLUSH_S, episode_succeeds=True), duration_s=0.0, target="recorder"),
+    Scenario("recorder_disk_full", "recorder_disk_full", "The recorder's disk fills mid-episode (a file-size limit "
+             "on its process): the bag reads back up to the failure, the recorder stays up and reports it, and the "
+             "task goes on undisturbed.",
+             Expect(bag_readable_to_s=_BAG_FLUSH_S, recording_failure_reported=True, episode_succeeds=True),
+             duration_s=0.0, target="recorder", params={"room_bytes": 65536}),
 )
 
 

@@ -3,7 +3,8 @@ throughout, and every node's memory and CPU sampled once a second.
 
 Faults are drawn (seeded) from the scenarios that one long-running graph can take: camera and joint-state
 faults through the injector, bad and flooded chunks, sim resets mid-motion, and an executor restart now and
-then. Process faults of the policy need policy_node and stay with the scenario runs.
+then. Process faults of the policy need policy_node, and the recorder's faults a recorded episode; both stay
+with the scenario runs.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ _TICKS = os.sysconf("SC_CLK_TCK")
 
 
 def soak_scenarios() -> list[Scenario]:
-    return [s for s in SCENARIOS if s.policy == "expert"]
+    return [s for s in SCENARIOS if s.policy == "expert" and not s.records]
 
 
 def process_sample(pid: int) -> tuple[float, float] | None:
@@ -108,7 +109,7 @@ class ResourceLog:
 def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None = None, echo=None,
              progress=lambda text: None) -> dict:
     from ssm_vla_policy.faults.injection import FaultInjector
-    from ssm_vla_policy.faults.runner import RESET_SETTLE_S, SEED, _clear, _inject, _Run, sim_fault_graph
+    from ssm_vla_policy.faults.runner import RESET_SETTLE_S, SEED, FaultRun, clear_fault, inject_fault, sim_fault_graph
     from ssm_vla_policy.launcher import process_specs
     from ssm_vla_policy.supervisor import Supervisor
     from ssm_vla_policy.transport import use_large_message_profile
@@ -125,6 +126,7 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
     stop = threading.Event()
     started = time.monotonic()
     resets: list[float] = []  # wall times the soak's own episode resets returned
+    episodes: list[dict] = []  # per episode: its task, fault and (wall) times, to say where a violation happened
 
     def sample() -> None:
         while not stop.wait(1.0):
@@ -154,8 +156,10 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
                 task = rng.choice(SOAK_TASKS)
                 status = evaluator.reset([task], SEED + state["episodes"], "A")
                 resets.append(time.monotonic())
-                episode, run = status.episode_id, _Run()
+                episode, run = status.episode_id, FaultRun()
                 inject_at, length = rng.uniform(0.5, 3.0), rng.uniform(0.5, 1.5)
+                episodes.append({"episode": state["episodes"] + 1, "task": task, "fault": scenario.name,
+                                 "reset_at": resets[-1], "run": run})
                 pids = supervisor.pids()
                 state["episodes"] += 1
                 while not stop.is_set():
@@ -169,14 +173,14 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
                         run.injected_at = now
                         target = scenario.target if scenario.fault != "drop_camera" else rng.choice(("scene", "wrist"))
                         chosen = scenario if target == scenario.target else _retarget(scenario, target)
-                        episode = _inject(chosen, evaluator, injector, supervisor, pids, run) or episode
+                        episode = inject_fault(chosen, evaluator, injector, supervisor, pids, run) or episode
                         state["faults"][scenario.name] += 1
                     if run.injected_at is not None and run.cleared_at is None and now >= run.injected_at + length:
-                        _clear(scenario, injector, pids)
+                        clear_fault(scenario, injector, pids)
                         run.cleared_at = now
                     if status.success or status.elapsed_s >= EPISODE_SIM_S:
                         if run.cleared_at is None:
-                            _clear(scenario, injector, pids)
+                            clear_fault(scenario, injector, pids)
                         state["done"] += bool(status.success)
                         break
                 progress(f"{(time.monotonic() - started) / 60:5.1f} min: {state['episodes']} episodes, "
@@ -214,7 +218,7 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
         "minutes": round((time.monotonic() - started) / 60, 1), "seed": seed,
         "episodes": state["episodes"], "tasks_done": state["done"], "faults_injected": dict(state["faults"]),
         "faults_total": sum(state["faults"].values()), "limit_violations": len(analysis.violations),
-        "first_violations": [str(v) for v in analysis.violations[:5]],
+        "first_violations": [where(v, episodes) for v in analysis.violations[:20]],
         "peak_fraction_of_limit": {k: round(v, 3) for k, v in analysis.peak_ratio.items()},
         "executor_holds": state["holds"], "chunks_rejected": state["rejected"], "commands": len(monitor.times),
         "node_exits": [e.describe().splitlines()[0] for e in exits], "error": state["error"],
@@ -224,6 +228,20 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
     report["plot"] = str(resources.plot(run_dir / "soak_resources.png"))
     (run_dir / "soak.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     return report
+
+
+def where(violation, episodes: list[dict]) -> str:
+    """The violation with the episode, task and fault it happened in, and its time from that fault."""
+    before = [e for e in episodes if e["reset_at"] <= violation.time_s]
+    if not before:
+        return f"{violation} (before the first episode)"
+    episode, run = before[-1], before[-1]["run"]
+    if run.injected_at is None:
+        when = "before its fault"
+    else:
+        when = f"{violation.time_s - run.injected_at:+.2f} s from the fault" + (
+            f", which lasted {run.cleared_at - run.injected_at:.2f} s" if run.cleared_at is not None else "")
+    return f"{violation}: episode {episode['episode']} ({episode['task']}, {episode['fault']}), {when}"
 
 
 def _retarget(scenario: Scenario, target: str) -> Scenario:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import threading
 import time
 
-import numpy as np
 from builtin_interfaces.msg import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -24,11 +23,12 @@ from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError
 from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy import qos
-from ssm_vla_policy.execution.chunks import Chunk
+from ssm_vla_policy.execution.chunks import Chunk, chunk_from_message
 from ssm_vla_policy.execution.control_loop import ControlLoop
 from ssm_vla_policy.execution.executor_core import SLOWEST_COMMAND_PERIOD_S, ExecutorConfig, ExecutorCore, State
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
 from ssm_vla_policy.execution.safety import SafetyConfig
+from ssm_vla_policy.execution.state_input import state_times
 from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
 from ssm_vla_policy.node_runtime import (
     ERROR,
@@ -41,7 +41,6 @@ from ssm_vla_policy.node_runtime import (
     declare_field,
     diagnostic_status,
     run_node,
-    to_seconds,
 )
 
 DESCRIPTION = "Piper trajectory executor: action chunks in, jerk-limited, safety-checked joint commands out."
@@ -177,11 +176,12 @@ class ExecutorNode(Node):
     def _on_state(self, msg: JointState) -> None:
         try:
             positions = joint_positions(msg, DRIVER_JOINT_NAMES)
+            # Cycles triggered by states run on the driver's clock: its stamp is the time they describe.
+            now, measured_at = state_times(msg.header.stamp.sec, msg.header.stamp.nanosec, self._now(),
+                                           self._trigger == "joint_state")
         except JointStateError as exc:
             self.get_logger().error(f"{exc}: ignored", throttle_duration_sec=5.0)
             return
-        # Cycles triggered by states run on the driver's clock: its stamp is the time they describe.
-        now = to_seconds(msg.header.stamp) if self._trigger == "joint_state" and msg.header.stamp.sec else self._now()
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if self._trigger == "joint_state" and stamp == self._last_state_stamp and msg.header.stamp.sec:
             # The same tick again (a lock-step sim re-sends it while it waits): a second cycle would step the
@@ -191,9 +191,10 @@ class ExecutorNode(Node):
                 self._command_pub.publish(last)
             return
         self._last_state_stamp = stamp
-        measured_at = to_seconds(msg.header.stamp) if msg.header.stamp.sec or msg.header.stamp.nanosec else None
         with self._core_lock:
-            self._core.on_joint_state(now, positions, measured_at)
+            ignored = self._core.on_joint_state(now, positions, measured_at)
+        if ignored:
+            self.get_logger().error(ignored, throttle_duration_sec=5.0)
         if self._pending_chunks:
             due, waiting = [], []
             for pending in self._pending_chunks:
@@ -244,8 +245,7 @@ class ExecutorNode(Node):
             self._log_transition(self._last)
 
     def _on_chunk(self, msg: ActionChunk) -> None:
-        chunk = Chunk(to_seconds(msg.header.stamp), msg.action_space, msg.horizon, msg.action_dim,
-                      to_seconds(msg.control_period), np.asarray(msg.actions, dtype=float))
+        chunk = chunk_from_message(msg)
         if self._chunk_delay_s >= 0:  # lock-step: the state callback applies it at its tick
             self._pending_chunks.append((msg, chunk))
         else:

@@ -133,6 +133,8 @@ class RecorderNode(Node):
         self._calibrated_by_observation = False
         self._last_bag = ""
         self._last_error = ""
+        self._failed: tuple[str, str] | None = None  # (bag, why) of the last episode if its writes failed
+        self._failure_unanswered = False  # stop_recording has not yet answered with that failure
         self._rate = (time.monotonic(), 0, 0)  # (when, messages, bytes) at the last diagnostics
         self.create_service(StartRecording, STACK.start_recording_service, self._on_start)
         self.create_service(StopRecording, STACK.stop_recording_service, self._on_stop)
@@ -180,7 +182,11 @@ class RecorderNode(Node):
         writer = self._writer
         if writer is None:
             return
-        writer.write(self._resolved[name], self.get_clock().now().nanoseconds, data)
+        try:
+            writer.write(self._resolved[name], self.get_clock().now().nanoseconds, data)
+        except BagError as exc:
+            self._write_failed(exc)
+            return
         if name == STACK.observation and not self._calibrated_by_observation:
             # The observation's images are what the bag holds (resized or cropped by camera ingest), so
             # its calibration wins over the raw camera_info: one decode per episode.
@@ -194,7 +200,18 @@ class RecorderNode(Node):
             if not self._cameras and self._infos:
                 self._cameras = {c: calibration(info) for c, info in self._infos.items()}
                 self._writer.metadata.cameras = dict(self._cameras)
-            self._writer.flush_if_due()
+            try:
+                self._writer.flush_if_due()
+            except BagError as exc:
+                self._write_failed(exc)
+
+    def _write_failed(self, exc: BagError) -> None:
+        """Disk full or an I/O error: the episode's bag ends here (readable up to its last flush). The node stays
+        up, says so in its diagnostics until the next start, and stop_recording answers with the failure."""
+        writer, self._writer = self._writer, None
+        self._failed = (str(writer.path), str(exc))
+        self._failure_unanswered = True
+        self.get_logger().error(f"{exc}; no more messages are recorded until the next start_recording")
 
     # Services.
     def _bag_path(self, metadata: EpisodeMetadata) -> Path:
@@ -236,18 +253,32 @@ class RecorderNode(Node):
         self._calibrated_by_observation = False
         self._writer = writer
         self._last_error = ""
+        self._failed = None
+        self._failure_unanswered = False
         self.get_logger().info(f"recording {path}")
         response.success, response.message, response.bag_path = True, f"recording {path}", str(path)
         return response
 
     def _on_stop(self, request, response):
+        if self._writer is None and self._failure_unanswered:
+            response.success, response.bag_path = False, self._failed[0]
+            response.message = f"the recording had failed: {self._failed[1]}"
+            self._failure_unanswered = False
+            return response
         if self._writer is None:
             response.success, response.message = False, "not recording"
             return response
         if request.outcome not in OUTCOMES:
             response.success, response.message = False, f"unknown outcome {request.outcome}; expected 0, 1 or 2"
             return response
-        writer = self._finish(success=OUTCOMES[request.outcome], failure_reason=request.failure_reason)
+        path = self._writer.path
+        try:
+            writer = self._finish(success=OUTCOMES[request.outcome], failure_reason=request.failure_reason)
+        except BagError as exc:  # the summary did not fit on the disk: the bag reads as interrupted
+            self._failed = (str(path), str(exc))
+            self.get_logger().error(str(exc))
+            response.success, response.bag_path, response.message = False, str(path), f"could not close the bag: {exc}"
+            return response
         response.success, response.bag_path = True, str(writer.path)
         response.messages_written = sum(writer.counts.values())
         response.message = f"closed {writer.path}: {response.messages_written} messages"
@@ -264,15 +295,23 @@ class RecorderNode(Node):
         # The shutdown path of SIGINT and SIGTERM (run_node calls this): the bag must end complete.
         if self._writer is not None:
             extra = {**self._writer.metadata.extra, "ended_by": "recorder shutdown during the episode"}
-            self._finish(extra=extra)
+            try:
+                self._finish(extra=extra)
+            except BagError as exc:
+                self.get_logger().error(f"could not close the bag at shutdown: {exc}")
         super().destroy_node()
 
     def _collect_diagnostics(self):
         writer = self._writer
         if writer is None:
             message = f"idle: not recording (last bag: {self._last_bag or 'none'})"
-            return [diagnostic_status(ERROR if self._last_error else OK, "recorder: bag",
-                                      f"start refused: {self._last_error}" if self._last_error else message,
+            if self._failed is not None:  # until the next start: an unattended robot's owner must see it
+                message, level = self._failed[1], ERROR  # names the bag and the cause
+            elif self._last_error:
+                message, level = f"start refused: {self._last_error}", ERROR
+            else:
+                level = OK
+            return [diagnostic_status(level, "recorder: bag", message,
                                       {"output_dir": self._output_dir, "topics": len(self._types)})]
         now, messages, size = time.monotonic(), sum(writer.counts.values()), sum(writer.bytes.values())
         then, old_messages, old_size = self._rate
