@@ -128,7 +128,7 @@ def test_stale_joint_states_stop_all_commands_and_recovery_starts_from_the_measu
     loop.run(0.3, states=False)
     assert len(loop.commands) <= count + 10  # at most state_timeout_s worth of cycles, then nothing
     assert loop.results[-1].state == State.NO_STATE and loop.results[-1].command is None
-    loop.arm = HOME + [0.05, 0, 0, 0, 0, 0, 0]  # the arm was pushed meanwhile
+    loop.arm = HOME + [0.1, 0, 0, 0, 0, 0, 0]  # the arm was pushed meanwhile
     loop.run(0.1)
     assert np.allclose(loop.commands[-1], loop.arm)
 
@@ -395,3 +395,18 @@ def test_a_restart_after_the_arm_jumped_holds_where_it_now_is_and_never_drives_i
     loop.run(0.2)
     np.testing.assert_allclose(loop.commands[-1], loop.arm, atol=1e-9)
     assert loop.results[-1].state == State.IDLE
+
+
+def test_a_moment_without_joint_states_while_moving_stops_the_arm_within_its_limits_not_in_one_command():
+    # States 60 ms late (a busy machine): the watchdog trips and a cycle or two send nothing; the arm is still
+    # where the stream left it, so it decelerates from the stream's motion.
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    loop.core.on_chunk(loop.now, loop.joint_chunk(1.0))
+    loop.run(0.3)
+    loop.run(0.06, states=False)
+    assert any(r.state == State.NO_STATE for r in loop.results[-3:])
+    loop.run(1.5)
+    positions = np.array(loop.commands)[:, 0]
+    assert np.abs(np.diff(positions, 2) / DT**2).max() <= 5.0 + 1e-3
+    assert loop.results[-1].state == State.HOLDING and np.ptp(positions[-20:]) < 1e-6

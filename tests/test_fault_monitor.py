@@ -185,3 +185,18 @@ def test_a_task_lost_to_a_starved_graph_is_inconclusive_not_a_pass_or_a_fail():
     run.rejected_after = 0  # a judged check failed: a fail, whatever else could not be judged
     run.stale_after = 9
     assert judge(scenario("chunk_nan"), run, CommandMonitor.for_piper()).verdict == "FAIL"
+
+
+def test_a_silent_hold_is_timed_on_the_graphs_clock_from_the_last_good_state_to_the_last_command():
+    from ssm_vla_policy.faults.runner import FaultRun, judge
+
+    monitor = CommandMonitor.for_piper()
+    for i in range(100):  # commands arrive late (a busy machine), stamped 10.0 + 5 ms each, the last at 10.06 s
+        if 10.0 + i * DT <= 10.06 + 1e-9:
+            monitor.add(1.0 + i * DT + 0.08, START, stamp_s=10.0 + i * DT)
+    run = FaultRun(episode_started_at=0.0, injected_at=1.0, cleared_at=1.6, ended_at=3.0, last_good_state_s=10.0)
+    result = judge(scenario("joint_states_stop"), run, monitor)
+    assert result.figures["silent_after_last_state_s"] == pytest.approx(0.06)
+    assert result.checks["held_in_time"]
+    run.last_good_state_s = 9.8  # the executor went on 0.26 s after the last state it got
+    assert not judge(scenario("joint_states_stop"), run, monitor).checks["held_in_time"]

@@ -244,17 +244,9 @@ class ExecutorCore:
             self._drop_chunks()
             self.state = State.NO_STATE
             return CycleResult(State.NO_STATE, None, [stale], stale.detail)
-        if self._states_missed:
+        if self._states_missed:  # whatever was planned from the states before the gap is void
             self._states_missed = False
-            streaming = now_s - self._last_sent_s <= 2.5 * self.period_s
-            if streaming and not self._needs_reset and self._at_last_command(measured):
-                # The stream went on meanwhile and the arm followed it: decelerate from the stream's own state
-                # within the jerk limits. Starting over at the measured arm would stop a moving arm in one command.
-                self._stop(State.HOLDING)
-                self._restarted_s = now_s
-                reason = "joint states went missing: stopping, then starting again from here"
-            else:
-                self._needs_reset = True
+            self._needs_reset = True
         if not self._needs_reset:
             drift = check_tracking(measured[:6], self._sent[-1][:6], self.config.safety.max_tracking_error_rad)
             if drift is not None:  # moved by something else: plan again from where the arm is, and hold
@@ -265,15 +257,23 @@ class ExecutorCore:
                 reason = drift.detail
                 noted.append(drift)
         if self._needs_reset:
-            # Hold where the arm is, but never outside its limits: contact can push a joint past one (the sim
-            # does), and a hold there would be refused by the driver on every cycle.
-            start = self._resume_point(measured)
-            self.trajectory.reset(start)
-            self._sent.clear()
-            self._sent.extend([start.copy(), start.copy()])
             self._needs_reset = False
             self._restarted_s = now_s
-            self.state = State.HOLDING if reason else State.IDLE
+            recent = now_s - self._last_sent_s <= self.config.safety.state_timeout_s
+            if recent and self._at_last_command(measured):
+                # The stream stopped for a moment at most and the arm is where it left it: stop from the stream's
+                # own motion within the jerk limits. Starting over at rest would stop a moving arm in one command.
+                self._stop(State.HOLDING)
+                reason = reason or "joint states went missing: stopping, then starting again from here"
+            else:
+                # At rest where the arm is (or at the last command, while it is still there), never outside its
+                # limits: contact can push a joint past one (the sim does), and a hold there would be refused
+                # by the driver on every cycle.
+                start = self._resume_point(measured)
+                self.trajectory.reset(start)
+                self._sent.clear()
+                self._sent.extend([start.copy(), start.copy()])
+                self.state = State.HOLDING if reason else State.IDLE
 
         if self.safety.estop.active:
             self._stop(State.ESTOP)

@@ -224,5 +224,10 @@ class CommandMonitor:
         span = self.commands[lo:hi]
         return any(float(np.max(np.abs(b - a))) > STILL_RAD for a, b in pairwise(span))
 
+    def last_stamp_between(self, start_s: float, end_s: float) -> float | None:
+        """The executor's stamp of the last command that arrived in [start_s, end_s] (None: none did)."""
+        lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)
+        return self.stamps[hi - 1] if hi > lo else None
+
     def commands_between(self, start_s: float, end_s: float) -> int:
         return bisect_right(self.times, end_s) - bisect_left(self.times, start_s)

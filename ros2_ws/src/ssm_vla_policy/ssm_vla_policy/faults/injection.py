@@ -68,6 +68,7 @@ class FaultInjector:
         self.params: dict = {}
         self._frozen: dict[str, Image] = {}  # topic -> the frame a frozen camera repeats
         self.relayed = self.dropped = self.corrupted = 0
+        self.last_good_state_stamp: float | None = None  # the driver's stamp of the newest state relayed untouched
         self.chunks_sent = 0
         self.latest_chunk: ActionChunk | None = None  # the policy's newest, for floods and as a template
         self._publishers = {}
@@ -156,6 +157,9 @@ class FaultInjector:
             return msg
         if fault == "drop_joint_states":
             return None
+        if fault not in ("nan_joint_state", "joint_state_missing_joint") or target not in msg.name:
+            self.last_good_state_stamp = to_seconds(msg.header.stamp)
+            return msg
         if fault in ("nan_joint_state", "joint_state_missing_joint") and target in msg.name:
             i = list(msg.name).index(target)
             self.corrupted += 1

@@ -129,6 +129,7 @@ class FaultRun:
     bag: str = ""  # the episode's bag, where it is recorded
     recorder_diagnostic: tuple[int, str] | None = None  # (level, message) of "recorder: bag" at the end
     stop_answer: tuple[bool, str] | None = None  # stop_recording's (success, message); None: not asked
+    last_good_state_s: float | None = None  # the driver's stamp of the last state the stack got before the fault
 
 
 def run_scenario(scenario: Scenario, run_dir: Path, checkpoint: str = "", camera_size: int = 0,
@@ -219,11 +220,11 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: FaultRun, s
             run.moving_at_injection = injector.monitor.moving_at(now)
             episode = inject_fault(scenario, evaluator, injector, supervisor, pids, run) or episode
         if run.injected_at is not None and run.cleared_at is None and now >= run.injected_at + scenario.duration_s:
-            clear_fault(scenario, injector, pids)
+            clear_fault(scenario, injector, pids, run)
             run.cleared_at = time.monotonic()
         if status.success or status.elapsed_s >= TIME_LIMIT_SIM_S:
             if run.cleared_at is None:  # the task ended during the fault: clear it before judging
-                clear_fault(scenario, injector, pids)
+                clear_fault(scenario, injector, pids, run)
                 run.cleared_at = time.monotonic()
             run.success = bool(status.success)
             break
@@ -305,9 +306,11 @@ def inject_fault(scenario: Scenario, evaluator, injector, supervisor, pids: dict
     return None
 
 
-def clear_fault(scenario: Scenario, injector, pids: dict[str, int]) -> None:
+def clear_fault(scenario: Scenario, injector, pids: dict[str, int], run: FaultRun | None = None) -> None:
     if scenario.fault == "stop_policy":
         os.kill(pids[scenario.target], signal.SIGCONT)
+    if run is not None:  # no good state reached the stack since the fault began: this is the last before it
+        run.last_good_state_s = injector.last_good_state_stamp
     injector.clear()
 
 
@@ -387,6 +390,15 @@ def judge(scenario: Scenario, run: FaultRun, monitor: CommandMonitor) -> Scenari
                      if latency is not None else f"never held during the {t1 - t0:.1f} s fault")
         if not run.moving_at_injection:
             notes.append("the arm was still when the fault came (inconclusive)")
+    if expect.silent and run.last_good_state_s is not None:
+        # The executor's own reaction, on the graph's clock: its last command's stamp after the last good state.
+        # Delivery to this process (a hop that a busy machine stretches) is not part of it.
+        last = monitor.last_stamp_between(t0, t1)
+        reaction = 0.0 if last is None else max(0.0, last - run.last_good_state_s)
+        figures["silent_after_last_state_s"] = round(reaction, 3)
+        checks["held_in_time"] = reaction <= expect.hold_within_s
+        notes.append(f"last command {reaction:.3f} s after the last good state, on the graph's clock "
+                     f"(bound {expect.hold_within_s:.2f} s)")
     if expect.silent:
         sent = monitor.commands_between(t0 + 0.15, t1)
         figures["commands_during_fault"] = sent
