@@ -21,6 +21,20 @@ def test_a_camera_repeating_itself_while_another_one_sees_motion_is_frozen():
     assert verdicts == [False, False, False, True, True]
 
 
+def test_a_frozen_camera_stays_frozen_after_the_arm_holds_until_its_own_picture_changes():
+    # once no observation comes the arm holds, and the other camera's picture stops changing too
+    repeats = RepeatedFrames(frozen_after=3, cameras=("scene", "wrist"))
+    for i in range(5):
+        repeats.frozen("wrist", f"moving {i}".encode())
+        repeats.frozen("scene", b"stuck")
+    still = []
+    for _ in range(10):
+        repeats.frozen("wrist", b"the arm holds")
+        still.append(repeats.frozen("scene", b"stuck"))
+    assert all(still)
+    assert not repeats.frozen("scene", b"a new picture")
+
+
 def test_a_still_scene_seen_identically_by_every_camera_is_not_a_frozen_camera():
     # the sim renders a still scene byte for byte the same: nothing moved, nothing is wrong
     repeats = RepeatedFrames(frozen_after=3, cameras=("scene", "wrist"))

@@ -23,6 +23,9 @@ class RepeatedFrames:
         self.cameras = tuple(cameras)  # the camera set; () counts every camera as alone
         self._last: dict[str, int] = {}
         self.repeats: dict[str, int] = {}
+        # Found frozen, until its own picture changes: once the arm holds (because no observation comes) the
+        # other camera's picture stops changing too, and the freeze could no longer be told from a still scene.
+        self._latched: set[str] = set()
 
     def frozen(self, camera: str, data: bytes | memoryview) -> bool:
         """Note one frame's bytes; whether the camera counts as frozen with it (its frame is not to be used)."""
@@ -31,6 +34,10 @@ class RepeatedFrames:
         digest = zlib.crc32(data)
         repeats = self.repeats.get(camera, 0) + 1 if self._last.get(camera) == digest else 0
         self._last[camera], self.repeats[camera] = digest, repeats
+        if repeats == 0:
+            self._latched.discard(camera)
+        if camera in self._latched:
+            return True
         if repeats < self.frozen_after:
             return False
         # alone; or another camera saw its picture change within the last half of this one's run of repeats
@@ -38,4 +45,7 @@ class RepeatedFrames:
         others = [c for c in self.cameras if c != camera]
         if any(c not in self.repeats for c in others):
             return False  # another camera has not shown a picture yet: a still scene cannot be told from a freeze
-        return not others or any(self.repeats[c] <= self.frozen_after // 2 for c in others)
+        if others and not any(self.repeats[c] <= self.frozen_after // 2 for c in others):
+            return False
+        self._latched.add(camera)
+        return True
