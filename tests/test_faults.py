@@ -45,7 +45,7 @@ def test_chunks_with_nan_are_refused_and_the_task_is_still_done_within_the_limit
     _, report, _ = quick_run
     result = report["scenarios"]["chunk_nan"]
     assert result["figures"]["chunks_rejected"] >= 5, result["observed"]
-    assert "NaN" in result["observed"]
+    assert any("NaN" in reason for reason in result["figures"]["refusals_seen"]), result["observed"]
     assert result["checks"]["within_limits"], result["observed"]
     assert result["checks"]["no_unexpected_exit"], result["observed"]
     if result["inconclusive"]:  # a machine too busy for the driver's 200 Hz fails the task by itself

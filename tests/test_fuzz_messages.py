@@ -124,6 +124,10 @@ def test_joint_state_times_are_what_the_executor_always_used_for_good_stamps():
     assert state_times(100, 0, 100.0, False) == (100.0, 100.0)  # timer trigger: the node's clock is the time
     assert state_times(0, 0, 7.0, True) == (7.0, None)  # unstamped
     assert state_times(5000, 0, 0.0, True) == (5000.0, 5000.0)  # sim time before the first /clock: no comparison
+    # lock-step: this node's /clock 3 s behind (the process was held up), the driver's stamps steady
+    assert state_times(103, 0, 100.0, True, last_stamp_s=102.995) == (103.0, 103.0)
+    with pytest.raises(JointStateError, match="ahead of this node's clock"):
+        state_times(2**31 - 1, 0, 100.0, True, last_stamp_s=102.995)
 
 
 def test_a_joint_state_far_outside_the_limits_is_ignored_with_the_reason_not_held_at_the_limit():

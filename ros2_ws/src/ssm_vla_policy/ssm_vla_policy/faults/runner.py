@@ -41,6 +41,7 @@ SEED = 300_000  # a tuning seed on variant A's layout family; the faults do not 
 EXECUTOR_CHUNKS = "executor: chunks"
 EXECUTOR_MOTION = "executor: motion"
 EXECUTOR_SAFETY = "executor: safety"
+NO_REFUSAL = "no chunk rejected"  # the executor's chunks diagnostic before its first refusal
 RECORDER_BAG = "recorder: bag"
 ERROR_LEVEL = 2  # diagnostic_msgs/DiagnosticStatus.ERROR
 
@@ -119,6 +120,8 @@ class FaultRun:
     stale_before: int = 0  # the executor's state-watchdog trips, before the episode and after it
     stale_after: int = 0
     last_rejection: str = ""
+    # the executor's newest refusal, each distinct one seen from the fault on (its diagnostics, once a second)
+    rejections: list[str] = field(default_factory=list)
     motion_states: list[tuple[float, str]] = field(default_factory=list)  # (wall s, executor motion message)
     reset_at: float | None = None  # sim_reset: when the arm jumped
     executor_restarted: bool = False
@@ -207,6 +210,10 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: FaultRun, s
         motion = evaluator.diagnostics.get(EXECUTOR_MOTION)
         if motion is not None and (not run.motion_states or run.motion_states[-1][1] != motion.message):
             run.motion_states.append((now, motion.message))
+        refusal = evaluator.diagnostics.get(EXECUTOR_CHUNKS)
+        if run.injected_at is not None and refusal is not None and refusal.message not in run.rejections \
+                and refusal.message != NO_REFUSAL:
+            run.rejections.append(refusal.message)
         status = evaluator.status
         if status is None or status.episode_id != episode:
             continue
@@ -408,7 +415,9 @@ def judge(scenario: Scenario, run: FaultRun, monitor: CommandMonitor) -> Scenari
         rejected = run.rejected_after - run.rejected_before
         figures["chunks_rejected"] = rejected
         checks["chunks_rejected"] = rejected >= expect.rejected_chunks
-        notes.append(f"{rejected} chunk(s) refused (last: {run.last_rejection})")
+        figures["refusals_seen"] = run.rejections[:10]
+        seen = "; ".join(run.rejections[:3]) or run.last_rejection
+        notes.append(f"{rejected} chunk(s) refused (seen from the fault on: {seen})")
     if expect.moves_again_within_s is not None and run.cleared_at is not None:
         again = monitor.moved_between(run.cleared_at, run.cleared_at + expect.moves_again_within_s)
         checks["moves_again"] = again

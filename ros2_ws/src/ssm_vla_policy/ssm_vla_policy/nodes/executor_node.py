@@ -177,8 +177,10 @@ class ExecutorNode(Node):
         try:
             positions = joint_positions(msg, DRIVER_JOINT_NAMES)
             # Cycles triggered by states run on the driver's clock: its stamp is the time they describe.
+            last = self._last_state_stamp
             now, measured_at = state_times(msg.header.stamp.sec, msg.header.stamp.nanosec, self._now(),
-                                           self._trigger == "joint_state")
+                                           self._trigger == "joint_state",
+                                           None if last is None else last[0] + last[1] * 1e-9)
         except JointStateError as exc:
             self.get_logger().error(f"{exc}: ignored", throttle_duration_sec=5.0)
             return
