@@ -198,5 +198,7 @@ def test_a_silent_hold_is_timed_on_the_graphs_clock_from_the_last_good_state_to_
     result = judge(scenario("joint_states_stop"), run, monitor)
     assert result.figures["silent_after_last_state_s"] == pytest.approx(0.06)
     assert result.checks["held_in_time"]
+    assert result.checks["silent_during_fault"]  # delivered up to 0.14 s late, but stamped in time
     run.last_good_state_s = 9.8  # the executor went on 0.26 s after the last state it got
-    assert not judge(scenario("joint_states_stop"), run, monitor).checks["held_in_time"]
+    late = judge(scenario("joint_states_stop"), run, monitor)
+    assert not late.checks["held_in_time"] and not late.checks["silent_during_fault"]

@@ -229,5 +229,10 @@ class CommandMonitor:
         lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)
         return self.stamps[hi - 1] if hi > lo else None
 
+    def commands_stamped_after(self, start_s: float, end_s: float, stamp_s: float) -> int:
+        """How many commands that arrived in [start_s, end_s] the executor stamped later than stamp_s."""
+        lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)
+        return sum(1 for stamp in self.stamps[lo:hi] if stamp > stamp_s)
+
     def commands_between(self, start_s: float, end_s: float) -> int:
         return bisect_right(self.times, end_s) - bisect_left(self.times, start_s)

@@ -406,7 +406,14 @@ def judge(scenario: Scenario, run: FaultRun, monitor: CommandMonitor) -> Scenari
         checks["held_in_time"] = reaction <= expect.hold_within_s
         notes.append(f"last command {reaction:.3f} s after the last good state, on the graph's clock "
                      f"(bound {expect.hold_within_s:.2f} s)")
-    if expect.silent:
+    if expect.silent and run.last_good_state_s is not None:
+        # on the graph's clock too: a command sent in time but delivered late to this process is no command
+        # "during the fault"
+        sent = monitor.commands_stamped_after(t0, t1, run.last_good_state_s + expect.hold_within_s)
+        figures["commands_during_fault"] = sent
+        checks["silent_during_fault"] = sent == 0
+        notes.append("no command during the fault" if sent == 0 else f"{sent} command(s) during the fault")
+    elif expect.silent:
         sent = monitor.commands_between(t0 + 0.15, t1)
         figures["commands_during_fault"] = sent
         checks["silent_during_fault"] = sent == 0
