@@ -410,3 +410,15 @@ def test_a_moment_without_joint_states_while_moving_stops_the_arm_within_its_lim
     positions = np.array(loop.commands)[:, 0]
     assert np.abs(np.diff(positions, 2) / DT**2).max() <= 5.0 + 1e-3
     assert loop.results[-1].state == State.HOLDING and np.ptp(positions[-20:]) < 1e-6
+
+
+def test_after_a_jump_in_the_drivers_stamps_a_restart_takes_the_measured_gripper_not_the_last_command():
+    # a sim reset that left the arm where it was but opened the gripper: the new episode starts open
+    loop = Loop()
+    loop.run(0.1)
+    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now)
+    loop.arm = loop.commands[-1].copy()
+    loop.arm[6] = 0.07
+    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now + 0.3)
+    loop.run(0.05)
+    assert loop.commands[-1][6] == pytest.approx(0.07)

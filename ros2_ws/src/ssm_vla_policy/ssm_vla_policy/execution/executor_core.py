@@ -122,7 +122,8 @@ class ExecutorCore:
         self._last_stamp_s: float | None = None  # the driver's stamp of the newest state, when it has one
         self._sent: deque[np.ndarray] = deque(maxlen=2)  # the last two commands, for the safety rules
         self._needs_reset = True
-        self._states_missed = False  # the driver's stamps had a gap: states went missing (on_joint_state)
+        self._states_missed = False  # the states had a gap: states went missing (on_joint_state)
+        self._stamps_jumped = False  # ... and the gap was in the driver's own stamps (a reset, a driver stall)
         self._last_sent_s = float("-inf")  # when the last command was made
         self._restarted_s = float("-inf")  # when the executor last started again from the measured arm
         self.firmware = Verdict(Severity.OK, "")  # the newest arm_status verdict
@@ -141,7 +142,8 @@ class ExecutorCore:
         # States went missing when the driver's stamps have a gap. Arrival times have one too when only this process
         # was held up (the states then come in a burst, none lost): that is the watchdog's business, not a reason
         # to drop the plan and stop a moving arm in one command.
-        if measured_at_s is not None and self._last_stamp_s is not None:
+        by_stamps = measured_at_s is not None and self._last_stamp_s is not None
+        if by_stamps:
             gap = measured_at_s - self._last_stamp_s
         else:
             gap = now_s - self._history[-1][0] if self._history else 0.0
@@ -151,6 +153,7 @@ class ExecutorCore:
             # States went missing (a driver stall, a sim reset): whatever was planned from the old ones is
             # void. The next cycle stops the arm from where the stream is, or holds where a jump took it.
             self._states_missed = True
+            self._stamps_jumped = self._stamps_jumped or by_stamps
             self._drop_chunks()
         self._history.append((now_s, positions))
         self.safety.state_watchdog.feed(now_s)
@@ -244,6 +247,7 @@ class ExecutorCore:
             self._drop_chunks()
             self.state = State.NO_STATE
             return CycleResult(State.NO_STATE, None, [stale], stale.detail)
+        stamps_jumped, self._stamps_jumped = self._stamps_jumped, False
         if self._states_missed:  # whatever was planned from the states before the gap is void
             self._states_missed = False
             self._needs_reset = True
@@ -269,7 +273,10 @@ class ExecutorCore:
                 # At rest where the arm is (or at the last command, while it is still there), never outside its
                 # limits: contact can push a joint past one (the sim does), and a hold there would be refused
                 # by the driver on every cycle.
-                start = self._resume_point(measured)
+                # After a jump in the driver's stamps (a reset, a stall) the arm may have been moved meanwhile,
+                # gripper included: start at the measurement. Resuming at the last command there would also make
+                # a lock-step run depend on whether this executor had sent one before the reset.
+                start = self._within_limits(measured) if stamps_jumped else self._resume_point(measured)
                 self.trajectory.reset(start)
                 self._sent.clear()
                 self._sent.extend([start.copy(), start.copy()])
