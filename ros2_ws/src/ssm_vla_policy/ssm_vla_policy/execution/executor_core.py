@@ -46,6 +46,7 @@ SLOWEST_COMMAND_PERIOD_S = 0.05  # 20 Hz: slower, a 10 Hz chunk's rows are no lo
 # the stream left it); farther, something else moved it (a sim reset, a push) and the restart holds where it is.
 # Tracking lag in the sim is a few mrad at full speed; the tracking-error hold trips at 0.2 rad.
 RESUME_AT_COMMAND_WITHIN_RAD = 0.05
+GRIPPER_MOVED_M = 0.005  # after a jump in the driver's stamps, a gripper this far from its command was moved
 
 
 class State(enum.Enum):
@@ -264,7 +265,10 @@ class ExecutorCore:
             self._needs_reset = False
             self._restarted_s = now_s
             recent = now_s - self._last_sent_s <= self.config.safety.state_timeout_s
-            if recent and self._at_last_command(measured):
+            # after a jump in stamps the gripper may have been moved too (a reset opens it): then not "still there"
+            gripper_moved = stamps_jumped and abs(measured[6] - self._sent[-1][6]) > GRIPPER_MOVED_M if self._sent \
+                else False
+            if recent and self._at_last_command(measured) and not gripper_moved:
                 # The stream stopped for a moment at most and the arm is where it left it: stop from the stream's
                 # own motion within the jerk limits. Starting over at rest would stop a moving arm in one command.
                 self._stop(State.HOLDING)
