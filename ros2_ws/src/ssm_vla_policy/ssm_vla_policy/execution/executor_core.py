@@ -123,8 +123,7 @@ class ExecutorCore:
         self._last_stamp_s: float | None = None  # the driver's stamp of the newest state, when it has one
         self._sent: deque[np.ndarray] = deque(maxlen=2)  # the last two commands, for the safety rules
         self._needs_reset = True
-        self._states_missed = False  # the states had a gap: states went missing (on_joint_state)
-        self._stamps_jumped = False  # ... and the gap was in the driver's own stamps (a reset, a driver stall)
+        self._stamps_jumped = False  # states went missing by the driver's own stamps (a reset, a driver stall)
         self._last_sent_s = float("-inf")  # when the last command was made
         self._restarted_s = float("-inf")  # when the executor last started again from the measured arm
         self.firmware = Verdict(Severity.OK, "")  # the newest arm_status verdict
@@ -153,7 +152,7 @@ class ExecutorCore:
         if self._history and gap > self.config.safety.state_timeout_s:
             # States went missing (a driver stall, a sim reset): whatever was planned from the old ones is
             # void. The next cycle stops the arm from where the stream is, or holds where a jump took it.
-            self._states_missed = True
+            self._needs_reset = True
             self._stamps_jumped = self._stamps_jumped or by_stamps
             self._drop_chunks()
         self._history.append((now_s, positions))
@@ -249,9 +248,6 @@ class ExecutorCore:
             self.state = State.NO_STATE
             return CycleResult(State.NO_STATE, None, [stale], stale.detail)
         stamps_jumped, self._stamps_jumped = self._stamps_jumped, False
-        if self._states_missed:  # whatever was planned from the states before the gap is void
-            self._states_missed = False
-            self._needs_reset = True
         if not self._needs_reset:
             drift = check_tracking(measured[:6], self._sent[-1][:6], self.config.safety.max_tracking_error_rad)
             if drift is not None:  # moved by something else: plan again from where the arm is, and hold
@@ -266,9 +262,7 @@ class ExecutorCore:
             self._restarted_s = now_s
             recent = now_s - self._last_sent_s <= self.config.safety.state_timeout_s
             # after a jump in stamps the gripper may have been moved too (a reset opens it): then not "still there"
-            gripper_moved = stamps_jumped and abs(measured[6] - self._sent[-1][6]) > GRIPPER_MOVED_M if self._sent \
-                else False
-            if recent and self._at_last_command(measured) and not gripper_moved:
+            if recent and self._at_last_command(measured, with_gripper=stamps_jumped):
                 # The stream stopped for a moment at most and the arm is where it left it: stop from the stream's
                 # own motion within the jerk limits. Starting over at rest would stop a moving arm in one command.
                 self._stop(State.HOLDING)
@@ -346,9 +340,11 @@ class ExecutorCore:
         out[6] = min(max(out[6], 0.0), self.description.gripper_max_opening)
         return out
 
-    def _at_last_command(self, measured: np.ndarray) -> bool:
+    def _at_last_command(self, measured: np.ndarray, with_gripper: bool = False) -> bool:
         last = self._sent[-1] if self._sent else None
-        return last is not None and float(np.max(np.abs(measured[:6] - last[:6]))) <= RESUME_AT_COMMAND_WITHIN_RAD
+        if last is None or float(np.max(np.abs(measured[:6] - last[:6]))) > RESUME_AT_COMMAND_WITHIN_RAD:
+            return False
+        return not with_gripper or abs(measured[6] - last[6]) <= GRIPPER_MOVED_M
 
     def _resume_point(self, measured: np.ndarray) -> np.ndarray:
         """Where a restart holds, at rest: the last command while the arm is still there, so the stream does not
