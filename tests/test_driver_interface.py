@@ -9,9 +9,11 @@ import pytest
 
 from piper_sim_bridge.driver_interface import (
     FirmwareFault,
+    JointStateFault,
     arm_status_fields,
     CommandRejected,
     command_layout_problem,
+    faulted_joint_state,
     joint_state_fields,
     parse_joint_command,
 )
@@ -144,3 +146,37 @@ def test_the_fault_parameters_default_to_no_fault():
 def test_a_bad_fault_parameter_is_refused_by_name(name, value):
     with pytest.raises(ValueError, match=name):
         fault_from_parameters({**FAULT_DEFAULTS, name: value})
+
+
+def _state_fields():
+    return joint_state_fields(_resting(HOME_ARM_POSITIONS))
+
+
+def test_without_a_joint_state_fault_the_state_is_published_as_measured():
+    assert faulted_joint_state(JointStateFault(), *_state_fields()) == _state_fields()
+
+
+def test_a_dropped_joint_state_is_not_published():
+    assert faulted_joint_state(JointStateFault("drop"), *_state_fields()) is None
+
+
+def test_a_nan_fault_makes_only_its_joints_position_nan():
+    names, position, velocity, effort = faulted_joint_state(JointStateFault("nan", "joint3"), *_state_fields())
+    i = names.index("joint3")
+    assert math.isnan(position[i]) and all(math.isfinite(v) for k, v in enumerate(position) if k != i)
+    assert (names, velocity, effort) == (_state_fields()[0], _state_fields()[2], _state_fields()[3])
+
+
+def test_a_missing_joint_fault_leaves_the_joint_out_of_every_field():
+    names, position, velocity, effort = faulted_joint_state(JointStateFault("missing_joint", "joint3"),
+                                                            *_state_fields())
+    full = _state_fields()
+    assert "joint3" not in names and len(names) == len(full[0]) - 1
+    assert (len(position), len(velocity), len(effort)) == (len(full[1]) - 1, len(full[2]) - 1, len(full[3]) - 1)
+    assert position[names.index("joint4")] == full[1][full[0].index("joint4")]
+
+
+@pytest.mark.parametrize("kind, joint", [("stall", "joint3"), ("nan", "joint9")])
+def test_a_bad_joint_state_fault_is_refused_naming_what_is_allowed(kind, joint):
+    with pytest.raises(ValueError, match="drop" if kind == "stall" else "joint1"):
+        JointStateFault(kind, joint)

@@ -54,6 +54,22 @@ def test_a_jump_to_where_the_arm_is_measured_is_a_hold_not_a_violation():
     assert analysis.holds_at_measured == 1
 
 
+def test_the_state_gap_of_a_fault_is_found_by_the_drivers_stamps_however_late_they_arrived():
+    monitor = CommandMonitor.for_piper()
+    stamps = [round(10.0 + i * DT, 3) for i in range(200)]
+    stamps = stamps[:80] + stamps[180:]  # 0.5 s of states never reached the stack
+    for i, stamp in enumerate(stamps):  # all received in one late burst, at once
+        monitor.add_measured(30.0 + i * 1e-5, START, stamp)
+    assert monitor.state_gap(30.0, 30.5) == pytest.approx((10.395, 10.9))
+
+
+def test_the_commands_stamped_within_a_span_are_counted_by_their_stamps_not_their_arrival():
+    monitor = CommandMonitor.for_piper()
+    for i in range(10):
+        monitor.add(50.0, START, stamp_s=1.0 + 0.1 * i)  # all arrived at once, long after
+    assert monitor.commands_stamped(1.25, 1.65) == pytest.approx([1.3, 1.4, 1.5, 1.6])
+
+
 def test_a_command_after_a_gap_must_continue_from_where_the_stream_stopped():
     monitor = CommandMonitor.for_piper()
     far = START + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
@@ -187,6 +203,14 @@ def test_a_task_lost_to_a_starved_graph_is_inconclusive_not_a_pass_or_a_fail():
     assert judge(scenario("chunk_nan"), run, CommandMonitor.for_piper()).verdict == "FAIL"
 
 
+def _states_with_a_gap(monitor, last_good_s: float, first_good_s: float, received_s: float) -> None:
+    """The driver's states, stamped every 5 ms from 9.5 s to 11 s with none in (last_good_s, first_good_s), as the
+    runner's process received them: all late, from received_s on."""
+    stamps = [s for s in np.arange(9.5, 11.0, DT) if not last_good_s + 1e-9 < s < first_good_s - 1e-9]
+    for i, stamp in enumerate(stamps):
+        monitor.add_measured(received_s + i * 1e-4, START, float(stamp))
+
+
 def test_a_silent_hold_is_timed_on_the_graphs_clock_from_the_last_good_state_to_the_last_command():
     from ssm_vla_policy.faults.runner import FaultRun, judge
 
@@ -194,11 +218,21 @@ def test_a_silent_hold_is_timed_on_the_graphs_clock_from_the_last_good_state_to_
     for i in range(100):  # commands arrive late (a busy machine), stamped 10.0 + 5 ms each, the last at 10.06 s
         if 10.0 + i * DT <= 10.06 + 1e-9:
             monitor.add(1.0 + i * DT + 0.08, START, stamp_s=10.0 + i * DT)
-    run = FaultRun(episode_started_at=0.0, injected_at=1.0, cleared_at=1.6, ended_at=3.0, last_good_state_s=10.0)
+    _states_with_a_gap(monitor, 10.0, 10.5, received_s=1.5)  # no state from 10.0 s to 10.5 s
+    run = FaultRun(episode_started_at=0.0, injected_at=1.0, cleared_at=1.6, ended_at=3.0)
     result = judge(scenario("joint_states_stop"), run, monitor)
     assert result.figures["silent_after_last_state_s"] == pytest.approx(0.06)
     assert result.checks["held_in_time"]
     assert result.checks["silent_during_fault"]  # delivered up to 0.14 s late, but stamped in time
-    run.last_good_state_s = 9.8  # the executor went on 0.26 s after the last state it got
-    late = judge(scenario("joint_states_stop"), run, monitor)
+
+
+def test_commands_stamped_well_after_the_last_good_state_are_commands_during_the_fault():
+    from ssm_vla_policy.faults.runner import FaultRun, judge
+
+    monitor = CommandMonitor.for_piper()
+    for i in range(13):  # the executor went on 0.26 s after the last state it got (9.8 s)
+        monitor.add(1.0 + i * DT, START, stamp_s=9.8 + i * 0.02)
+    _states_with_a_gap(monitor, 9.8, 10.5, received_s=1.5)
+    late = judge(scenario("joint_states_stop"), FaultRun(episode_started_at=0.0, injected_at=1.0, cleared_at=1.6,
+                                                         ended_at=3.0), monitor)
     assert not late.checks["held_in_time"] and not late.checks["silent_during_fault"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -213,6 +214,33 @@ def test_the_driver_s_other_topics_are_published_as_the_driver_does(realtime):
     assert list(ctrl.name) == list(DRIVER_JOINT_NAMES) and len(ctrl.position) == 7
     assert status.arm_status == 0 and status.err_code == 0
     assert not any(getattr(status, f"communication_status_joint_{i}") for i in range(1, 7))
+
+
+def test_an_injected_joint_state_drop_stops_the_states_until_cleared_and_a_bad_one_is_refused(realtime):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    arrivals: list[float] = []
+    node = realtime.node
+    node.create_subscription(JointState, "joint_states_single", lambda _: arrivals.append(time.monotonic()), 50)
+    client = node.create_client(SetParameters, "/bridge_under_test/set_parameters")
+    assert spin_until(node, lambda: client.service_is_ready() and len(arrivals) > 10, 20)
+
+    def set_fault(value):
+        future = client.call_async(SetParameters.Request(
+            parameters=[Parameter("fault_joint_states", value=value).to_parameter_msg()]))
+        assert spin_until(node, future.done, 10)
+        return future.result().results[0]
+
+    assert set_fault("drop").successful
+    spin_until(node, lambda: False, 0.2)  # states already on their way
+    during = len(arrivals)
+    spin_until(node, lambda: False, 0.5)
+    assert len(arrivals) == during
+    refused = set_fault("stall")
+    assert not refused.successful and "drop" in refused.reason
+    assert set_fault("").successful
+    assert spin_until(node, lambda: len(arrivals) > during + 10, 10)
 
 
 def test_an_injected_firmware_fault_shows_on_arm_status_and_clears(realtime):

@@ -110,6 +110,44 @@ def joint_state_fields(state: RobotState) -> tuple[list[str], list[float], list[
     )
 
 
+# A failing driver or cable, as tests inject it (the sim_bridge's fault_joint_states parameters), where the
+# states are made: a relay in another process would add its own latency to every state and trip the
+# executor's 50 ms state watchdog by itself on a busy machine.
+JOINT_STATE_FAULTS = ("", "drop", "nan", "missing_joint")
+
+
+@dataclass(frozen=True)
+class JointStateFault:
+    """What happens to joint_states_single: "" nothing; "drop" none are published; "nan" `joint`'s position is
+    NaN; "missing_joint" `joint` is left out (name and every field)."""
+
+    kind: str = ""
+    joint: str = "joint3"
+
+    def __post_init__(self) -> None:
+        if self.kind not in JOINT_STATE_FAULTS:
+            raise ValueError(f"joint state fault must be one of {', '.join(repr(k) for k in JOINT_STATE_FAULTS)}, "
+                             f"got {self.kind!r}")
+        if self.kind in ("nan", "missing_joint") and self.joint not in DRIVER_JOINT_NAMES:
+            raise ValueError(f"joint state fault joint must be one of {', '.join(DRIVER_JOINT_NAMES)}, "
+                             f"got {self.joint!r}")
+
+
+def faulted_joint_state(fault: JointStateFault, names: list[str], position: list[float], velocity: list[float],
+                        effort: list[float]) -> tuple[list[str], list[float], list[float], list[float]] | None:
+    """The joint state fields (as joint_state_fields gives them) under `fault`; None: publish nothing."""
+    if fault.kind == "drop":
+        return None
+    if fault.kind == "":
+        return names, position, velocity, effort
+    i = names.index(fault.joint)
+    if fault.kind == "nan":
+        return names, [math.nan if k == i else v for k, v in enumerate(position)], velocity, effort
+    def without(values: list) -> list:
+        return [v for k, v in enumerate(values) if k != i]
+    return without(names), without(position), without(velocity), without(effort)
+
+
 # -- arm_status (piper_msgs/PiperStatusMsg) ------------------------------------------------------------------
 
 CTRL_MODE_STANDBY, CTRL_MODE_CAN = 0x00, 0x01

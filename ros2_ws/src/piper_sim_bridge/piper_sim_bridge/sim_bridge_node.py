@@ -38,9 +38,12 @@ from std_msgs.msg import Bool, Header
 
 from piper_sim_bridge.driver_interface import (
     CommandRejected,
+    JOINT_STATE_FAULTS,
     FirmwareFault,
+    JointStateFault,
     arm_status_fields,
     command_layout_problem,
+    faulted_joint_state,
     joint_state_fields,
     parse_joint_command,
 )
@@ -97,6 +100,7 @@ def _segment_key(episode_id: int, subtask: int) -> float:
 
 FAULT_PARAMETERS = ("fault_arm_status", "fault_err_code", "fault_ctrl_mode", "fault_angle_limit_joints",
                     "fault_communication_joints")
+STATE_FAULT_PARAMETERS = ("fault_joint_states", "fault_joint_states_joint")
 
 
 def fault_from_parameters(values: dict) -> FirmwareFault:
@@ -172,6 +176,20 @@ class SimBridgeNode(Node):
         except ValueError as exc:
             raise NodeConfigError(str(exc)) from None
         self._fault_values = fault_values
+        state_fault_values = {
+            "fault_joint_states": declare(self, "fault_joint_states", "", "Tests: a failing driver or cable on "
+                                          f"{DRIVER.joint_states}: {', '.join(repr(k) for k in JOINT_STATE_FAULTS)} "
+                                          "(nothing, none published, NaN position, joint left out); settable at run "
+                                          "time.", read_only=False),
+            "fault_joint_states_joint": declare(self, "fault_joint_states_joint", "joint3", "Tests: the joint of a "
+                                                "'nan' or 'missing_joint' fault_joint_states; settable at run time.",
+                                                read_only=False),
+        }
+        try:
+            self._state_fault = JointStateFault(*state_fault_values.values())
+        except ValueError as exc:
+            raise NodeConfigError(str(exc)) from None
+        self._state_fault_values = state_fault_values
         self._commanded = False  # an enabled arm took a command: the firmware is in CAN command mode
         expert = declare(self, "expert_policy", False,
                          "Answer every Observation with the scripted expert's ActionChunk (for demonstrations).")
@@ -322,6 +340,17 @@ class SimBridgeNode(Node):
         self._barrier.note("episode", _segment_key(msg.episode_id, msg.subtask))
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
+        state_faults = {p.name: p.value for p in parameters if p.name in STATE_FAULT_PARAMETERS}
+        if state_faults:
+            values = {**self._state_fault_values, **state_faults}
+            try:
+                state_fault = JointStateFault(*values.values())
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            with self._lock:
+                self._state_fault, self._state_fault_values = state_fault, values
+            self.get_logger().warn(f"{DRIVER.joint_states} fault injected: {state_fault}" if state_fault.kind else
+                                   f"{DRIVER.joint_states} fault cleared")
         faults = {p.name: p.value for p in parameters if p.name in FAULT_PARAMETERS}
         if not faults:
             return SetParametersResult(successful=True)
@@ -501,14 +530,19 @@ class SimBridgeNode(Node):
     def _publish_state(self, now_s: float, frame: bool) -> None:
         t = to_time(now_s)
         robot = self._world.robot_state()
-        names, position, velocity, effort = joint_state_fields(robot)
+        fields = joint_state_fields(robot)
+        names, position, velocity, effort = fields
         state = JointState(name=names, position=position, velocity=velocity, effort=effort)
         state.header.stamp = t
+        faulted = faulted_joint_state(self._state_fault, *fields)
         flange = pose_message(self._world.link_pose("link6"))
         stamped = PoseStamped(pose=flange)
         stamped.header.stamp, stamped.header.frame_id = t, "base_link"
-        sent = [(self._clock_pub, Clock(clock=t)), (self._state_pub, state), (self._pose_pub, flange),
-                (self._pose_stamped_pub, stamped)]
+        sent = [(self._clock_pub, Clock(clock=t)), (self._pose_pub, flange), (self._pose_stamped_pub, stamped)]
+        if faulted is not None:
+            published = JointState(name=faulted[0], position=faulted[1], velocity=faulted[2], effort=faulted[3])
+            published.header.stamp = t
+            sent.insert(1, (self._state_pub, published))
         images = []
         if frame:
             for name, (rgb_pub, depth_pub, rgb_info_pub, depth_info_pub) in self._camera_pubs.items():

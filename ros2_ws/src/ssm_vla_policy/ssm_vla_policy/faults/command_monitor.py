@@ -81,6 +81,7 @@ class CommandMonitor:
     malformed: list[LimitViolation] = field(default_factory=list)
     measured_times: list[float] = field(default_factory=list)
     measured: list[np.ndarray] = field(default_factory=list)
+    measured_stamps: list[float] = field(default_factory=list)  # the driver's stamp of each (nan: unknown)
 
     @classmethod
     def for_piper(cls, velocity_scale: float = 1.0, acceleration_scale: float = 1.0,
@@ -102,9 +103,10 @@ class CommandMonitor:
             self.stamps.append(time_s if stamp_s is None else stamp_s)
             self.times.append(time_s)
 
-    def add_measured(self, time_s: float, positions) -> None:
-        """The measured arm (joint1..6 rad, gripper m) at wall time time_s."""
+    def add_measured(self, time_s: float, positions, stamp_s: float | None = None) -> None:
+        """The measured arm (joint1..6 rad, gripper m) received at wall time time_s, stamped stamp_s by the driver."""
         self.measured.append(np.asarray(positions, dtype=float)[:7])
+        self.measured_stamps.append(float("nan") if stamp_s is None else stamp_s)
         self.measured_times.append(time_s)
 
     # -- the checks ------------------------------------------------------------------------------------
@@ -224,15 +226,22 @@ class CommandMonitor:
         span = self.commands[lo:hi]
         return any(float(np.max(np.abs(b - a))) > STILL_RAD for a, b in pairwise(span))
 
-    def last_stamp_between(self, start_s: float, end_s: float) -> float | None:
-        """The executor's stamp of the last command that arrived in [start_s, end_s] (None: none did)."""
-        lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)
-        return self.stamps[hi - 1] if hi > lo else None
+    def state_gap(self, start_s: float, end_s: float, margin_s: float = 2.0) -> tuple[float, float] | None:
+        """(the stamp of the last measurement before, the first after) the longest gap in the driver's stamps of
+        the measurements received within margin_s of [start_s, end_s] (wall): where a fault kept good states from
+        the stack, on the graph's clock. From stamps, not arrivals: this process may be far behind on a busy
+        machine, and what arrived by some wall time says little about what the stack had. None: no gap."""
+        lo = bisect_left(self.measured_times, start_s - margin_s)
+        hi = bisect_right(self.measured_times, end_s + margin_s)
+        stamps = np.sort([s for s in self.measured_stamps[lo:hi] if np.isfinite(s)])
+        if len(stamps) < 2:
+            return None
+        i = int(np.argmax(np.diff(stamps)))
+        return float(stamps[i]), float(stamps[i + 1])
 
-    def commands_stamped_after(self, start_s: float, end_s: float, stamp_s: float) -> int:
-        """How many commands that arrived in [start_s, end_s] the executor stamped later than stamp_s."""
-        lo, hi = bisect_left(self.times, start_s), bisect_right(self.times, end_s)
-        return sum(1 for stamp in self.stamps[lo:hi] if stamp > stamp_s)
+    def commands_stamped(self, after_s: float, before_s: float) -> list[float]:
+        """The executor's stamps of its commands stamped in (after_s, before_s), in arrival order."""
+        return [stamp for stamp in self.stamps if after_s < stamp < before_s]
 
     def commands_between(self, start_s: float, end_s: float) -> int:
         return bisect_right(self.times, end_s) - bisect_left(self.times, start_s)

@@ -1,10 +1,12 @@
 """The fault injector: a node between the (simulated) driver and cameras and the stack, and a chunk source.
 
-The runner starts the sim bridge with its joint states and camera streams remapped under `fault_proxy/`;
-this node relays them to the topics the stack reads, and while a fault is active it drops, freezes,
-re-stamps or corrupts what it relays, as a failing cable, driver or camera would. It also sends bad
-action chunks beside the policy's, and records the executor's joint commands for the CommandMonitor.
-Its executor spins in a thread of its own, so the relay never waits for the runner.
+The runner starts the sim bridge with the camera streams a fault needs remapped under `fault_proxy/`;
+this node relays them to the topics the stack reads, and while a fault is active it drops, freezes or
+re-stamps what it relays, as a failing cable or camera would. Joint-state faults are the bridge's own
+(its fault_joint_states parameters, set from here): a relayed state would come a process hop late, and
+on a busy machine that lateness alone trips the executor's 50 ms state watchdog. This node also sends
+bad action chunks beside the policy's, and records the executor's joint commands and the measured arm for
+the CommandMonitor. Its executor spins in a thread of its own, so the relay never waits for the runner.
 """
 
 from __future__ import annotations
@@ -15,12 +17,14 @@ import time
 
 import numpy as np
 import rclpy
+from rcl_interfaces.srv import SetParameters
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from ssm_vla.interface import CAMERA_NAMES, DRIVER, STACK, camera_topic
+from ssm_vla.interface import CAMERA_NAMES, DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, camera_topic, \
+    joint_positions
 
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy import qos
@@ -29,14 +33,19 @@ from ssm_vla_policy.node_runtime import to_seconds, to_time
 
 PROXY_NAMESPACE = "fault_proxy"
 CHUNK_FAULT_RATE_HZ = 10.0  # bad chunks, as often as a policy replans
+BRIDGE_NODE = "piper_sim_bridge"
+# the stack's fault kinds -> the bridge's fault_joint_states values
+DRIVER_STATE_FAULTS = {"drop_joint_states": "drop", "nan_joint_state": "nan", "joint_state_missing_joint": "missing_joint"}
+PARAMETER_TIMEOUT_S = 5.0
 
 
 def relayed_topics(streams: tuple[str, ...]) -> list[tuple[str, type, object]]:
-    """(topic, type, QoS) of the streams the injector stands between: "joint_states" (the driver's) and/or camera
-    names. Only those a fault needs: every relayed message costs a hop through this process."""
+    """(topic, type, QoS) of the camera streams the injector stands between (camera names). Only those a fault
+    needs: every relayed message costs a hop through this process."""
+    unknown = set(streams) - set(CAMERA_NAMES)
+    if unknown:
+        raise ValueError(f"the injector relays camera streams only ({', '.join(CAMERA_NAMES)}); got {sorted(unknown)}")
     topics: list[tuple[str, type, object]] = []
-    if "joint_states" in streams:
-        topics.append((DRIVER.joint_states, JointState, qos.DRIVER_FEEDBACK))
     for camera in CAMERA_NAMES:
         if camera in streams:
             topics += [(camera_topic(camera, "rgb"), Image, qos.SENSOR_DATA),
@@ -68,7 +77,6 @@ class FaultInjector:
         self.params: dict = {}
         self._frozen: dict[str, Image] = {}  # topic -> the frame a frozen camera repeats
         self.relayed = self.dropped = self.corrupted = 0
-        self.last_good_state_stamp: float | None = None  # the driver's stamp of the newest state relayed untouched
         self.chunks_sent = 0
         self.latest_chunk: ActionChunk | None = None  # the policy's newest, for floods and as a template
         self._publishers = {}
@@ -79,8 +87,8 @@ class FaultInjector:
         self._chunk_pub = self.node.create_publisher(ActionChunk, STACK.action_chunk, qos.COMMANDS)
         self.node.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, qos.COMMANDS)
         self.node.create_subscription(JointState, DRIVER.joint_command, self._on_command, qos.AUDIT)
-        if "joint_states" not in streams:  # the measured arm, for the monitor, straight from the driver
-            self.node.create_subscription(JointState, DRIVER.joint_states, self._on_measured, qos.AUDIT)
+        self.node.create_subscription(JointState, DRIVER.joint_states, self._on_measured, qos.AUDIT)
+        self._parameters = self.node.create_client(SetParameters, f"/{BRIDGE_NODE}/set_parameters")
         self._chunk_timer = None
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -118,10 +126,27 @@ class FaultInjector:
             self.node.destroy_timer(self._chunk_timer)
             self._chunk_timer = None
 
+    def set_driver_fault(self, fault: str, joint: str = "") -> None:
+        """Start (a key of DRIVER_STATE_FAULTS) or clear ("") the bridge's joint-state fault; returns once the
+        bridge has it. RuntimeError when it does not answer or refuses."""
+        value = DRIVER_STATE_FAULTS[fault] if fault else ""
+        # the bridge applies one request's parameters one at a time: the joint first, then the fault on it
+        parameters = [Parameter("fault_joint_states_joint", value=joint).to_parameter_msg()] if joint else []
+        parameters.append(Parameter("fault_joint_states", value=value).to_parameter_msg())
+        if not self._parameters.wait_for_service(timeout_sec=PARAMETER_TIMEOUT_S):
+            raise RuntimeError(f"{BRIDGE_NODE} offers no set_parameters service: cannot inject {fault or 'clear'}")
+        done = threading.Event()
+        future = self._parameters.call_async(SetParameters.Request(parameters=parameters))
+        future.add_done_callback(lambda _: done.set())
+        if not done.wait(PARAMETER_TIMEOUT_S) or future.result() is None:
+            raise RuntimeError(f"{BRIDGE_NODE} did not answer setting fault_joint_states={value!r} within "
+                               f"{PARAMETER_TIMEOUT_S:g} s")
+        refused = [r.reason for r in future.result().results if not r.successful]
+        if refused:
+            raise RuntimeError(f"{BRIDGE_NODE} refused fault_joint_states={value!r}: {'; '.join(refused)}")
+
     # -- the relay -------------------------------------------------------------------------------------
     def _relay(self, topic: str, msg) -> None:
-        if topic == DRIVER.joint_states:
-            self._on_measured(msg)
         with self._lock:
             out = self._apply(topic, msg)
         if out is None:
@@ -131,8 +156,12 @@ class FaultInjector:
         self._publishers[topic].publish(out)
 
     def _on_measured(self, msg: JointState) -> None:
-        if len(msg.position) >= 7 and msg.name[:1] == ["joint1"]:
-            self.monitor.add_measured(time.monotonic(), msg.position[:7])
+        """The driver's state as the stack gets it, for the monitor: the measured arm, with the driver's stamp."""
+        try:
+            positions = joint_positions(msg, DRIVER_JOINT_NAMES)
+        except JointStateError:  # a faulted state (NaN, a joint left out): the stack gets no measurement
+            return
+        self.monitor.add_measured(time.monotonic(), positions, to_seconds(msg.header.stamp))
 
     def _apply(self, topic: str, msg):
         """What the stack gets instead of `msg` under the active fault (None: nothing)."""
@@ -153,24 +182,6 @@ class FaultInjector:
             msg.header.stamp = _shift(msg.header.stamp, float(self.params.get("offset_s", -0.5)))
             self.corrupted += 1
             return msg
-        if topic != DRIVER.joint_states:
-            return msg
-        if fault == "drop_joint_states":
-            return None
-        if fault not in ("nan_joint_state", "joint_state_missing_joint") or target not in msg.name:
-            self.last_good_state_stamp = to_seconds(msg.header.stamp)
-            return msg
-        if fault in ("nan_joint_state", "joint_state_missing_joint") and target in msg.name:
-            i = list(msg.name).index(target)
-            self.corrupted += 1
-            if fault == "nan_joint_state":
-                msg.position = [float("nan") if k == i else v for k, v in enumerate(msg.position)]
-                return msg
-            keep = [k for k in range(len(msg.name)) if k != i]
-            msg.name = [msg.name[k] for k in keep]
-            msg.position = [msg.position[k] for k in keep if k < len(msg.position)]
-            msg.velocity = [msg.velocity[k] for k in keep if k < len(msg.velocity)]
-            msg.effort = [msg.effort[k] for k in keep if k < len(msg.effort)]
         return msg
 
     # -- chunks ----------------------------------------------------------------------------------------

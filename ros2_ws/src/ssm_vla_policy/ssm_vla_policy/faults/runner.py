@@ -1,7 +1,8 @@
 """Runs one fault scenario on the whole sim graph and judges it.
 
 Per scenario: the sim graph in real time (bridge, camera ingest, executor, and the bridge's expert or
-policy_node), the bridge's joint states and cameras relayed through the FaultInjector. An episode
+policy_node), the cameras a fault needs relayed through the FaultInjector (joint-state faults are the
+bridge's own, set through its parameters). An episode
 starts; once it has run `inject_after_s` of sim time the fault is injected, and cleared `duration_s`
 of wall time later; the run ends when the task is done or its time limit passes. Then the checks:
 the command stream within the limits (every scenario), no unexpected death, and the scenario's own
@@ -132,7 +133,6 @@ class FaultRun:
     bag: str = ""  # the episode's bag, where it is recorded
     recorder_diagnostic: tuple[int, str] | None = None  # (level, message) of "recorder: bag" at the end
     stop_answer: tuple[bool, str] | None = None  # stop_recording's (success, message); None: not asked
-    last_good_state_s: float | None = None  # the driver's stamp of the last state the stack got before the fault
 
 
 def run_scenario(scenario: Scenario, run_dir: Path, checkpoint: str = "", camera_size: int = 0,
@@ -227,11 +227,11 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: FaultRun, s
             run.moving_at_injection = injector.monitor.moving_at(now)
             episode = inject_fault(scenario, evaluator, injector, supervisor, pids, run) or episode
         if run.injected_at is not None and run.cleared_at is None and now >= run.injected_at + scenario.duration_s:
-            clear_fault(scenario, injector, pids, run)
+            clear_fault(scenario, injector, pids)
             run.cleared_at = time.monotonic()
         if status.success or status.elapsed_s >= TIME_LIMIT_SIM_S:
             if run.cleared_at is None:  # the task ended during the fault: clear it before judging
-                clear_fault(scenario, injector, pids, run)
+                clear_fault(scenario, injector, pids)
                 run.cleared_at = time.monotonic()
             run.success = bool(status.success)
             break
@@ -308,16 +308,19 @@ def inject_fault(scenario: Scenario, evaluator, injector, supervisor, pids: dict
         _, hard = resource.prlimit(pids[scenario.target], resource.RLIMIT_FSIZE)
         room = int(scenario.params.get("room_bytes", 65536))
         resource.prlimit(pids[scenario.target], resource.RLIMIT_FSIZE, (mcap.stat().st_size + room, hard))
+    elif kind in STATE_FAULTS:  # the bridge's own: a relayed state would come a process hop late
+        injector.set_driver_fault(kind, scenario.target)
+        run.injected_at = time.monotonic()  # from when the bridge has it
     else:
         injector.start(kind, scenario.target, scenario.params)
     return None
 
 
-def clear_fault(scenario: Scenario, injector, pids: dict[str, int], run: FaultRun | None = None) -> None:
+def clear_fault(scenario: Scenario, injector, pids: dict[str, int]) -> None:
     if scenario.fault == "stop_policy":
         os.kill(pids[scenario.target], signal.SIGCONT)
-    if run is not None:  # no good state reached the stack since the fault began: this is the last before it
-        run.last_good_state_s = injector.last_good_state_stamp
+    if scenario.fault in STATE_FAULTS:
+        injector.set_driver_fault("")
     injector.clear()
 
 
@@ -397,21 +400,22 @@ def judge(scenario: Scenario, run: FaultRun, monitor: CommandMonitor) -> Scenari
                      if latency is not None else f"never held during the {t1 - t0:.1f} s fault")
         if not run.moving_at_injection:
             notes.append("the arm was still when the fault came (inconclusive)")
-    if expect.silent and run.last_good_state_s is not None:
-        # The executor's own reaction, on the graph's clock: its last command's stamp after the last good state.
-        # Delivery to this process (a hop that a busy machine stretches) is not part of it.
-        last = monitor.last_stamp_between(t0, t1)
-        reaction = 0.0 if last is None else max(0.0, last - run.last_good_state_s)
+    gap = monitor.state_gap(t0, t1) if expect.silent else None
+    if gap is not None:
+        # On the graph's clock, between the last good state before the fault and the first after it: the
+        # executor's own reaction (its last command's stamp after that state), and silence after it. Delivery to
+        # this process, a hop that a busy machine stretches, is part of neither.
+        last_good, first_good = gap
+        stamps = monitor.commands_stamped(last_good, first_good)
+        reaction = max(stamps, default=last_good) - last_good
+        sent = sum(1 for stamp in stamps if stamp > last_good + expect.hold_within_s)
+        figures["states_missing_s"] = round(first_good - last_good, 3)
         figures["silent_after_last_state_s"] = round(reaction, 3)
+        figures["commands_during_fault"] = sent
         checks["held_in_time"] = reaction <= expect.hold_within_s
+        checks["silent_during_fault"] = sent == 0
         notes.append(f"last command {reaction:.3f} s after the last good state, on the graph's clock "
                      f"(bound {expect.hold_within_s:.2f} s)")
-    if expect.silent and run.last_good_state_s is not None:
-        # on the graph's clock too: a command sent in time but delivered late to this process is no command
-        # "during the fault"
-        sent = monitor.commands_stamped_after(t0, t1, run.last_good_state_s + expect.hold_within_s)
-        figures["commands_during_fault"] = sent
-        checks["silent_during_fault"] = sent == 0
         notes.append("no command during the fault" if sent == 0 else f"{sent} command(s) during the fault")
     elif expect.silent:
         sent = monitor.commands_between(t0 + 0.15, t1)

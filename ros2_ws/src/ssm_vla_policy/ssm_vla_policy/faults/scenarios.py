@@ -60,9 +60,8 @@ class Scenario:
 
     @property
     def relayed(self) -> tuple[str, ...]:
-        """The streams the injector must stand between for this fault ("joint_states", camera names)."""
-        if self.fault in STATE_FAULTS:
-            return ("joint_states",)
+        """The camera streams the injector must stand between for this fault (camera names; joint-state faults
+        are the bridge's own)."""
         if self.fault in ("drop_camera", "freeze_camera", "camera_stamps_back"):
             return (self.target,)
         return ()

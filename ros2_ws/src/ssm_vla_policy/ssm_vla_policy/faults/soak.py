@@ -27,7 +27,7 @@ from ssm_vla_policy.faults.scenarios import SCENARIOS, Scenario
 SOAK_TASKS = ("lift_blue_block", "push_red_block_left", "push_red_block_right", "put_ball_in_box", "stack_blocks",
               "open_drawer", "close_drawer")
 EPISODE_SIM_S = 20.0
-RELAYED = ("joint_states", "scene", "wrist")
+RELAYED = ("scene", "wrist")
 _PAGE = os.sysconf("SC_PAGE_SIZE")
 _TICKS = os.sysconf("SC_CLK_TCK")
 
