@@ -29,9 +29,10 @@ def test_the_quick_subset_runs_each_of_its_scenarios_and_writes_the_table_and_pl
 def test_without_joint_states_the_executor_sends_nothing_and_holds_within_the_watchdog(quick_run):
     _, report, _ = quick_run
     result = report["scenarios"]["joint_states_stop"]
-    assert result["checks"]["silent_during_fault"], result["observed"]
-    assert result["checks"]["held_in_time"], result["observed"]
-    assert result["checks"]["moves_again"], result["observed"]
+    seen = (result["observed"], result["figures"].get("executor_states"))  # what the executor said, on a failure
+    assert result["checks"]["silent_during_fault"], seen
+    assert result["checks"]["held_in_time"], seen
+    assert result["checks"]["moves_again"], seen
 
 
 def test_without_a_camera_the_executor_holds_once_its_chunks_run_out_and_moves_again_after(quick_run):
