@@ -70,6 +70,16 @@ def test_the_commands_stamped_within_a_span_are_counted_by_their_stamps_not_thei
     assert monitor.commands_stamped(1.25, 1.65) == pytest.approx([1.3, 1.4, 1.5, 1.6])
 
 
+def test_a_jump_to_the_measured_arm_is_matched_by_stamps_when_this_process_got_the_measurement_late():
+    monitor = CommandMonitor.for_piper()
+    moved = START + np.array([0.0, 0.0, 0.4, 0.0, 0.0, 0.0, 0.0])
+    for i in range(10):
+        monitor.add(1.0 + i * DT, START if i < 5 else moved, stamp_s=20.0 + i * DT)
+    monitor.add_measured(1.6, moved, stamp_s=20.02)  # arrived 0.6 s late, measured as the jump was commanded
+    analysis = monitor.analyse()
+    assert analysis.violations == [] and analysis.holds_at_measured == 1
+
+
 def test_a_command_after_a_gap_must_continue_from_where_the_stream_stopped():
     monitor = CommandMonitor.for_piper()
     far = START + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])

@@ -13,8 +13,8 @@ jerk the third; each is compared with the limits the executor plans within (Moti
   states): the first command after it must be within one full-speed step of the last one before it,
   or at the measured arm (the arm held there meanwhile, or something else moved it);
 - a jump to the measured arm (within a few full-speed steps of a measurement taken within
-  `measured_window_s` of the command): a hold where the arm is after something else moved it (a sim
-  reset, a push); it asks for no motion.
+  `measured_window_s` of the command, by the driver's and the executor's stamps where both have them):
+  a hold where the arm is after something else moved it (a sim reset, a push); it asks for no motion.
 The driver quantises targets (AgileX takes joint targets in 0.001 degree steps, the opening in 0.001 mm):
 an n-th difference below 2^(n-1) times that resolution is within what quantisation alone makes of a
 planned stream, and is not judged. A few-microradian settle of Ruckig's last sample otherwise reads as a
@@ -78,6 +78,7 @@ class CommandMonitor:
     times: list[float] = field(default_factory=list)
     commands: list[np.ndarray] = field(default_factory=list)
     stamps: list[float] = field(default_factory=list)  # the executor's stamp of each command (else its arrival)
+    all_stamped: bool = True  # every command so far came with the executor's stamp
     malformed: list[LimitViolation] = field(default_factory=list)
     measured_times: list[float] = field(default_factory=list)
     measured: list[np.ndarray] = field(default_factory=list)
@@ -100,6 +101,7 @@ class CommandMonitor:
             self.malformed.append(LimitViolation(time_s, "non_finite", -1, float("nan"), 0.0))
         else:  # commands first: a reader on another thread bisects `times` and then indexes `commands`
             self.commands.append(q)
+            self.all_stamped = self.all_stamped and stamp_s is not None
             self.stamps.append(time_s if stamp_s is None else stamp_s)
             self.times.append(time_s)
 
@@ -114,9 +116,13 @@ class CommandMonitor:
         """The most one command may move each DoF (its full speed for one period, with the tolerance)."""
         return self.limits.max_velocity * self.period_s * (1 + self.tolerance)
 
-    def _at_arm(self, time_s: float, q: np.ndarray, steps: np.ndarray) -> bool:
-        lo = bisect_left(self.measured_times, time_s - self.measured_window_s)
-        hi = bisect_right(self.measured_times, time_s + self.measured_window_s)
+    def _at_arm(self, time_s: float, stamp_s: float, q: np.ndarray, steps: np.ndarray) -> bool:
+        # By the graph's clock where commands and measurements both carry it: this process may take one stream's
+        # messages far later than the other's (a chunk flood keeps it busy), and arrival times then disagree.
+        by_stamps = self.all_stamped and bool(self.measured_stamps) and bool(np.isfinite(self.measured_stamps[-1]))
+        keys, at = (self.measured_stamps, stamp_s) if by_stamps else (self.measured_times, time_s)
+        lo = bisect_left(keys, at - self.measured_window_s)
+        hi = bisect_right(keys, at + self.measured_window_s)
         return any(np.all(np.abs(q - m) <= AT_ARM_STEPS * steps) for m in self.measured[lo:hi])
 
     def analyse(self, skip: Sequence[tuple[float, float]] = ()) -> Analysis:
@@ -139,12 +145,12 @@ class CommandMonitor:
             excess = np.abs(q - run[-1]) / steps if run else np.zeros(7)
             jump = bool(np.any(excess > 1.0))
             if previous_t is not None and stamp - previous_t > self.gap_s:
-                if jump and not self._at_arm(t, q, steps):
+                if jump and not self._at_arm(t, stamp, q, steps):
                     worst = int(np.argmax(excess))
                     violations.append(LimitViolation(t, "jump_after_gap", worst, float(abs(q[worst] - run[-1][worst])),
                                                      float(steps[worst])))
                 run = []
-            elif jump and self._at_arm(t, q, steps):
+            elif jump and self._at_arm(t, stamp, q, steps):
                 run = []
                 holds += 1
             run = [*run[-3:], q]
