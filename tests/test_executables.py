@@ -72,6 +72,7 @@ RUN_TIME_PARAMETERS = {
     "use_sim_time",  # rclpy's own: its time source switches clocks when it changes
     # the sim's fault injection, applied by its set-parameters callback
     "fault_arm_status", "fault_err_code", "fault_ctrl_mode", "fault_angle_limit_joints", "fault_communication_joints",
+    "fault_joint_states", "fault_joint_states_joint",
 }
 
 

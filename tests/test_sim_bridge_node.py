@@ -137,19 +137,20 @@ def test_reset_starts_the_requested_episode_and_reports_it(realtime):
 
 def test_the_same_reset_gives_the_same_start_bit_for_bit(realtime):
     def states_by_tick(response) -> dict[int, JointState]:
-        """The states of the first 0.1 s after the reset, keyed by tick since its start. A busy test
-        process may miss a few of them (200 Hz into a depth-50 queue); the ticks both runs saw compare."""
+        """The states of the first 0.5 s after the reset, keyed by tick since its start. A busy test
+        process may miss some of them (200 Hz into a depth-50 queue: a 0.25 s stall loses states); the ticks
+        both runs saw compare."""
         start = response.status.header.stamp.sec + response.status.header.stamp.nanosec * 1e-9
         # only the newest states are looked at: scanning the module's whole history on every spin slows the
         # test process until it drops states
-        assert spin_until(realtime.node, lambda: bool(realtime.states) and stamp_of(realtime.states[-1]) >= start + 0.1,
+        assert spin_until(realtime.node, lambda: bool(realtime.states) and stamp_of(realtime.states[-1]) >= start + 0.5,
                           10)
         recent = []
         for state in reversed(realtime.states):
             if stamp_of(state) < start:
                 break
             recent.append(state)
-        return {round((stamp_of(s) - start) / 0.005): s for s in recent if stamp_of(s) <= start + 0.1}
+        return {round((stamp_of(s) - start) / 0.005): s for s in recent if stamp_of(s) <= start + 0.5}
 
     runs = []
     for _ in range(2):
@@ -157,6 +158,7 @@ def test_the_same_reset_gives_the_same_start_bit_for_bit(realtime):
         assert response.success
         runs.append(states_by_tick(response))
     first, second = runs
+    assert first and second, f"no state of the first 0.5 s after a reset arrived ({len(first)}, {len(second)})"
     assert min(stamp_of(s) for s in second.values()) > max(stamp_of(s) for s in first.values())  # time goes on
     common = sorted(set(first) & set(second))
     assert len(common) >= 10, f"only ticks {common} arrived in both runs ({sorted(first)}, {sorted(second)})"

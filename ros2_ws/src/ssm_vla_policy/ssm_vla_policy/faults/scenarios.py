@@ -84,12 +84,16 @@ class Scenario:
 _AFTER_LAST_CHUNK_S = 0.5 + 0.1 + 0.1
 _AFTER_LAST_STATE_S = 0.05 + 0.1  # state watchdog, plus scheduling slack
 _MOVES_AGAIN_S = 2.0  # a camera period for the next observation, the chunk, and the trajectory starting
+# A fault that must make the executor hold once its chunks run out lasts past that bound plus the stop (up to ~1 s
+# from the expert's speeds) and the 0.1 s of stillness the judge asks: a shorter one ends before it can be judged.
+_HOLD_FAULT_S = 2.5
 _BAG_FLUSH_S = 1.0 + 0.5  # the recorder's flush period (recorder flush_period_s), plus scheduling slack
 
 SCENARIOS: tuple[Scenario, ...] = (
     Scenario("camera_stops", "drop_camera", "No observation without the wrist camera: the executor holds once "
              "its chunk watchdog trips, and moves again on new chunks when the camera returns.",
-             Expect(hold_within_s=_AFTER_LAST_CHUNK_S, moves_again_within_s=_MOVES_AGAIN_S), target="wrist", quick=True),
+             Expect(hold_within_s=_AFTER_LAST_CHUNK_S, moves_again_within_s=_MOVES_AGAIN_S), duration_s=_HOLD_FAULT_S,
+             target="wrist", quick=True),
     Scenario("camera_freezes", "freeze_camera", "A camera repeating one frame with new stamps is caught: "
              "camera_ingest stops building observations from it, the executor holds, and moves again after.",
              Expect(hold_within_s=1.0 + _AFTER_LAST_CHUNK_S, moves_again_within_s=_MOVES_AGAIN_S), duration_s=2.5,
@@ -97,7 +101,7 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("camera_stamps_back", "camera_stamps_back", "Frames stamped 0.8 s in the past are never matched "
              "into an observation: the executor holds, and moves again once stamps are right again.",
              Expect(hold_within_s=_AFTER_LAST_CHUNK_S, moves_again_within_s=_MOVES_AGAIN_S), target="scene",
-             duration_s=1.5, params={"offset_s": -0.8}),
+             duration_s=_HOLD_FAULT_S, params={"offset_s": -0.8}),
     Scenario("joint_states_stop", "drop_joint_states", "Without joint states the executor sends nothing at all "
              "(a command from a stale state is a guess) and starts again from the measured arm when they return.",
              Expect(hold_within_s=_AFTER_LAST_STATE_S, silent=True, moves_again_within_s=_MOVES_AGAIN_S), duration_s=0.5,
