@@ -13,7 +13,7 @@ jerk the third; each is compared with the limits the executor plans within (Moti
   states): the first command after it must be within one full-speed step of the last one before it,
   or at the measured arm (the arm held there meanwhile, or something else moved it);
 - a jump to the measured arm (within a few full-speed steps of a measurement taken within
-  `measured_window_s` of the command, by the driver's and the executor's stamps where both have them):
+  `measured_window_s` of the command, by arrival or by the driver's and the executor's stamps):
   a hold where the arm is after something else moved it (a sim reset, a push); it asks for no motion.
 The driver quantises targets (AgileX takes joint targets in 0.001 degree steps, the opening in 0.001 mm):
 an n-th difference below 2^(n-1) times that resolution is within what quantisation alone makes of a
@@ -117,13 +117,18 @@ class CommandMonitor:
         return self.limits.max_velocity * self.period_s * (1 + self.tolerance)
 
     def _at_arm(self, time_s: float, stamp_s: float, q: np.ndarray, steps: np.ndarray) -> bool:
-        # By the graph's clock where commands and measurements both carry it: this process may take one stream's
-        # messages far later than the other's (a chunk flood keeps it busy), and arrival times then disagree.
-        by_stamps = self.all_stamped and bool(self.measured_stamps) and bool(np.isfinite(self.measured_stamps[-1]))
-        keys, at = (self.measured_stamps, stamp_s) if by_stamps else (self.measured_times, time_s)
-        lo = bisect_left(keys, at - self.measured_window_s)
-        hi = bisect_right(keys, at + self.measured_window_s)
-        return any(np.all(np.abs(q - m) <= AT_ARM_STEPS * steps) for m in self.measured[lo:hi])
+        # Near the command by arrival here or by the graph's clock, where both streams carry it: this process may
+        # take one stream far later than the other (a chunk flood keeps it busy), and the executor's clock may lag
+        # the driver's stamps (across a reset's jump in sim time its /clock can come after the states).
+        windows = [(self.measured_times, time_s)]
+        if self.all_stamped and self.measured_stamps and np.isfinite(self.measured_stamps[-1]):
+            windows.append((self.measured_stamps, stamp_s))
+        for keys, at in windows:
+            lo = bisect_left(keys, at - self.measured_window_s)
+            hi = bisect_right(keys, at + self.measured_window_s)
+            if any(np.all(np.abs(q - m) <= AT_ARM_STEPS * steps) for m in self.measured[lo:hi]):
+                return True
+        return False
 
     def analyse(self, skip: Sequence[tuple[float, float]] = ()) -> Analysis:
         """The checks over every command, except those received within a `skip` window (start, end) of wall
