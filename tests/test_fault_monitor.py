@@ -80,6 +80,20 @@ def test_a_jump_to_the_measured_arm_is_matched_by_stamps_when_this_process_got_t
     assert analysis.violations == [] and analysis.holds_at_measured == 1
 
 
+def test_commands_the_monitor_never_received_are_not_read_as_one_long_step():
+    # a steady 1 rad/s on joint1 (0.005 rad a command); commands 5 and 6 never reached the monitor
+    commands = [START + np.array([0.005 * i, 0, 0, 0, 0, 0, 0]) for i in range(12)]
+    kept = [q for i, q in enumerate(commands) if i not in (5, 6)]
+    told = CommandMonitor.for_piper()
+    for i, q in enumerate(kept):
+        told.add(i * DT, q, lost_before=2 if i == 5 else 0)
+    analysis = told.analyse()
+    assert analysis.violations == [] and analysis.commands_lost == 2
+    untold = CommandMonitor.for_piper()
+    _feed(untold, kept)
+    assert untold.analyse().violations  # the same stream, the loss unknown: a step three times as long
+
+
 def test_a_command_after_a_gap_must_continue_from_where_the_stream_stopped():
     monitor = CommandMonitor.for_piper()
     far = START + np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])

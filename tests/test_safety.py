@@ -343,11 +343,22 @@ def test_a_workspace_breach_latches_the_estop_until_it_is_released():
     layer = SafetyLayer()
     breach = layer.check_command(HOME, HOME, HOME, 0.05, DT, [0.25, 0.0, -0.01])
     assert layer.respond(breach) is Action.ESTOP
-    assert layer.estop.reason == "workspace: tcp z -0.0100 m outside [0.0200, 0.5500]"
+    assert layer.estop.reason == "workspace: tcp z -0.0100 m outside [0.0200, 0.5500] by more than 0.003 m"
     for _ in range(3):
         assert layer.respond(layer.check_command(*safe_command())) is Action.ESTOP
     layer.estop.release()
     assert layer.respond(layer.check_command(*safe_command())) is Action.SEND
+
+
+def test_a_command_a_stop_carried_just_under_the_table_plane_is_sent_and_one_further_latches_the_estop():
+    layer = SafetyLayer()  # workspace_tolerance_m 0.003
+    assert layer.check_command(HOME, HOME, HOME, 0.05, DT, [0.25, 0.0, 0.0199]) == []
+    beyond = layer.check_command(HOME, HOME, HOME, 0.05, DT, [0.25, 0.0, 0.0165])
+    assert [v.rule for v in beyond] == ["workspace"] and layer.respond(beyond) is Action.ESTOP
+
+
+def test_the_workspace_tolerance_is_for_commands_only_a_chunk_row_must_be_inside_the_box():
+    assert check_workspace([0.25, 0.0, 0.0199], WorkspaceBox()) is not None
 
 
 def test_stale_chunks_and_joint_states_hold_with_their_own_timeouts():

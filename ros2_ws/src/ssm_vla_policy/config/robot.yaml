@@ -19,6 +19,7 @@ executor:
   ros__parameters:
     velocity_scale: 1.0  # fraction of the firmware/URDF joint speed limits, in [0.01, 1]
     joint_margin_rad: 0.02  # commands stay this far inside the joint limits
+    workspace_tolerance_m: 0.003  # a command's TCP may pass this far outside the box (a stop's overshoot) before e-stop
 
 camera_ingest:
   ros__parameters:

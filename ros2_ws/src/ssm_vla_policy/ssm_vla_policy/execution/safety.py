@@ -238,15 +238,17 @@ class WorkspaceBox:
         return {"x": tuple(self.x), "y": tuple(self.y), "z": (self.z_min, self.z_max)}
 
 
-def check_workspace(tcp_position, box: WorkspaceBox) -> Violation | None:
-    """The TCP position (x, y, z in base_link) inside the workspace box, bounds included."""
+def check_workspace(tcp_position, box: WorkspaceBox, tolerance_m: float = 0.0) -> Violation | None:
+    """The TCP position (x, y, z in base_link) inside the workspace box, bounds included, or at most tolerance_m
+    outside it."""
     position = np.asarray(tcp_position, dtype=float)
     if position.shape != (3,):
         raise ValueError(f"tcp_position must be (x, y, z), got shape {position.shape}")
+    beyond = f" by more than {tolerance_m:g} m" if tolerance_m else ""
     breaches = [
-        f"tcp {axis} {value:.4f} m outside [{low:.4f}, {high:.4f}]"
+        f"tcp {axis} {value:.4f} m outside [{low:.4f}, {high:.4f}]{beyond}"
         for (axis, (low, high)), value in zip(box.bounds().items(), position, strict=True)
-        if not low <= value <= high
+        if not low - tolerance_m <= value <= high + tolerance_m
     ]
     return Violation(WORKSPACE, "; ".join(breaches)) if breaches else None
 
@@ -342,6 +344,11 @@ class SafetyConfig:
     # Tracking lags a command by well under 0.05 rad at full speed; four times that is not lag.
     max_tracking_error_rad: float = bounded(0.2, 0.01, 1.0)
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
+    # How far outside the box a command's TCP may pass before the e-stop latches. A chunk's rows must be inside the
+    # box itself (it is refused otherwise); a jerk-limited stop begun while the arm descends to a grasp carries the
+    # TCP a little past its last row (0.1 mm under z_min in the fault runs), and an e-stop there ended the episode
+    # with a stop in one command.
+    workspace_tolerance_m: float = bounded(0.003, 0.0, 0.05)
     chunk_timeout_s: float = bounded(0.5, 0.01, 60.0)  # action chunks
     state_timeout_s: float = bounded(0.05, 0.005, 5.0)  # joint states: 10 driver cycles at 200 Hz
     dry_run: bool = False  # check and publish everything except the joint command itself
@@ -368,7 +375,8 @@ class SafetyLayer:
         self._band_low = np.array([j.lower + config.joint_margin_rad for j in arm])
         self._band_high = np.array([j.upper - config.joint_margin_rad for j in arm])
         self._speed_limit = np.array([self.description.max_speed(j.name) for j in arm]) * config.velocity_scale
-        self._box_low, self._box_high = (np.array(side) for side in zip(*config.workspace.bounds().values()))
+        low, high = (np.array(side) for side in zip(*config.workspace.bounds().values()))
+        self._box_low, self._box_high = low - config.workspace_tolerance_m, high + config.workspace_tolerance_m
 
     @property
     def sends_commands(self) -> bool:
@@ -439,7 +447,7 @@ class SafetyLayer:
             check_velocity(previous_q, q, dt, description, config.velocity_scale),
             None if previous_q2 is None else check_acceleration(previous_q2, previous_q, q, dt),
             check_step(previous_q, q, config.max_step_rad),
-            check_workspace(tcp_position, config.workspace),
+            check_workspace(tcp_position, config.workspace, config.workspace_tolerance_m),
         ]
         return [v for v in results if v is not None]
 

@@ -60,6 +60,7 @@ class Analysis:
     violations: list[LimitViolation]
     peak_ratio: dict[str, float]  # the largest fraction of each limit seen
     holds_at_measured: int  # jumps to the measured arm
+    commands_lost: int = 0  # sent by the executor but never seen here (the differences start again after each loss)
 
 
 @dataclass
@@ -79,6 +80,8 @@ class CommandMonitor:
     commands: list[np.ndarray] = field(default_factory=list)
     stamps: list[float] = field(default_factory=list)  # the executor's stamp of each command (else its arrival)
     all_stamped: bool = True  # every command so far came with the executor's stamp
+    # index of a command -> how many the executor sent just before it that never reached this monitor
+    lost_before: dict[int, int] = field(default_factory=dict)
     malformed: list[LimitViolation] = field(default_factory=list)
     measured_times: list[float] = field(default_factory=list)
     measured: list[np.ndarray] = field(default_factory=list)
@@ -91,15 +94,19 @@ class CommandMonitor:
         return cls(MotionLimits.for_piper(description, velocity_scale, acceleration_scale), description, period_s)
 
     # -- recording (cheap: called from callbacks) ------------------------------------------------------
-    def add(self, time_s: float, command, stamp_s: float | None = None) -> None:
+    def add(self, time_s: float, command, stamp_s: float | None = None, lost_before: int = 0) -> None:
         """One joint command as sent (joint1..6 rad, gripper opening m), received at wall time time_s, stamped
-        stamp_s by the executor (if known)."""
+        stamp_s by the executor (if known); lost_before: commands the executor sent just before it that never
+        arrived (from the publisher's sequence numbers). A reliable publisher keeps only its last 10 for a reader
+        that falls behind, and a lost command would read as a step twice as long."""
         q = np.asarray(command, dtype=float)
         if q.shape != (7,):
             self.malformed.append(LimitViolation(time_s, "layout", -1, float(q.size), 7.0))
         elif not np.all(np.isfinite(q)):
             self.malformed.append(LimitViolation(time_s, "non_finite", -1, float("nan"), 0.0))
         else:  # commands first: a reader on another thread bisects `times` and then indexes `commands`
+            if lost_before > 0:
+                self.lost_before[len(self.commands)] = lost_before
             self.commands.append(q)
             self.all_stamped = self.all_stamped and stamp_s is not None
             self.stamps.append(time_s if stamp_s is None else stamp_s)
@@ -142,11 +149,14 @@ class CommandMonitor:
         holds = 0
         run: list[np.ndarray] = []  # commands since the differences last started again, newest last
         previous_t = None
-        for t, stamp, q in zip(self.times, self.stamps, self.commands):
+        for i, (t, stamp, q) in enumerate(zip(self.times, self.stamps, self.commands)):
             if skipped(t):
                 run, previous_t = [], None
                 continue
             violations += self._position(t, q)
+            if i in self.lost_before:  # what the arm was asked in between is unknown: the differences start again
+                run, previous_t = [q], stamp
+                continue
             excess = np.abs(q - run[-1]) / steps if run else np.zeros(7)
             jump = bool(np.any(excess > 1.0))
             if previous_t is not None and stamp - previous_t > self.gap_s:
@@ -161,7 +171,7 @@ class CommandMonitor:
             run = [*run[-3:], q]
             violations += self._derivatives(t, run, peak)
             previous_t = stamp
-        return Analysis(violations, peak, holds)
+        return Analysis(violations, peak, holds, sum(self.lost_before.values()))
 
     def _position(self, time_s: float, q: np.ndarray) -> list[LimitViolation]:
         out = []

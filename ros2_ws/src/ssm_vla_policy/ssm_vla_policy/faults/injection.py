@@ -86,6 +86,7 @@ class FaultInjector:
                                           lambda msg, topic=topic: self._relay(topic, msg), profile)
         self._chunk_pub = self.node.create_publisher(ActionChunk, STACK.action_chunk, qos.COMMANDS)
         self.node.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, qos.COMMANDS)
+        self._last_sequence = 0  # the executor's publication sequence number of the newest command
         self.node.create_subscription(JointState, DRIVER.joint_command, self._on_command, qos.AUDIT)
         self.node.create_subscription(JointState, DRIVER.joint_states, self._on_measured, qos.AUDIT)
         self._parameters = self.node.create_client(SetParameters, f"/{BRIDGE_NODE}/set_parameters")
@@ -218,6 +219,10 @@ class FaultInjector:
         self.chunks_sent += 1
 
     # -- the executor's output -------------------------------------------------------------------------
-    def _on_command(self, msg: JointState) -> None:
+    def _on_command(self, msg: JointState, info: dict) -> None:
         stamp = to_seconds(msg.header.stamp) if msg.header.stamp.sec or msg.header.stamp.nanosec else None
-        self.monitor.add(time.monotonic(), msg.position, stamp)
+        # Each executor process's publisher numbers its messages from 1: a smaller number is a new executor.
+        sequence = info.get("publication_sequence_number") or 0
+        lost = sequence - self._last_sequence - 1 if sequence > self._last_sequence > 0 else 0
+        self._last_sequence = sequence
+        self.monitor.add(time.monotonic(), msg.position, stamp, lost_before=lost)

@@ -375,6 +375,7 @@ def judge(scenario: Scenario, run: FaultRun, monitor: CommandMonitor) -> Scenari
     analysis = monitor.analyse(skip=[(float("-inf"), run.episode_started_at + RESET_SETTLE_S)])
     figures["peak_fraction_of_limit"] = {k: round(v, 3) for k, v in analysis.peak_ratio.items()}
     figures["holds_at_measured_arm"] = analysis.holds_at_measured
+    figures["commands_lost_by_the_monitor"] = analysis.commands_lost
     checks["within_limits"] = not analysis.violations
     notes.append("limits kept" if not analysis.violations else
                  f"{len(analysis.violations)} limit violation(s), first: {analysis.violations[0]} "

@@ -221,6 +221,7 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
         "first_violations": [where(v, episodes) for v in analysis.violations[:20]],
         "peak_fraction_of_limit": {k: round(v, 3) for k, v in analysis.peak_ratio.items()},
         "executor_holds": state["holds"], "chunks_rejected": state["rejected"], "commands": len(monitor.times),
+        "commands_lost_by_the_monitor": analysis.commands_lost,
         "node_exits": [e.describe().splitlines()[0] for e in exits], "error": state["error"],
         "resources": resources.summary(),
     }

@@ -71,6 +71,10 @@ class ExecutorNode(Node):
                               "y": tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link).")),
                               "z_min": declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m): the table."),
                               "z_max": declare(self, "workspace_z_max", box.z_max, "Highest TCP z (m).")},
+                "workspace_tolerance_m": declare_field(
+                    self, safety_defaults, "workspace_tolerance_m",
+                    "A command's TCP may pass this far (m) outside the workspace (a stop's overshoot) before the "
+                    "e-stop latches; a chunk's rows must be inside it."),
                 "chunk_timeout_s": declare_field(self, safety_defaults, "chunk_timeout_s",
                                                  "Hold when the newest chunk arrived longer ago than this (s)."),
                 "state_timeout_s": declare_field(self, safety_defaults, "state_timeout_s",
