@@ -260,3 +260,12 @@ def test_commands_stamped_well_after_the_last_good_state_are_commands_during_the
     late = judge(scenario("joint_states_stop"), FaultRun(episode_started_at=0.0, injected_at=1.0, cleared_at=1.6,
                                                          ended_at=3.0), monitor)
     assert not late.checks["held_in_time"] and not late.checks["silent_during_fault"]
+
+
+def test_what_the_monitor_saw_is_saved_for_a_look_afterwards(tmp_path):
+    monitor = CommandMonitor.for_piper()
+    _feed(monitor, [START] * 3)
+    monitor.add_measured(0.0, START, stamp_s=4.0)
+    monitor.save(tmp_path / "stream.npz")
+    saved = np.load(tmp_path / "stream.npz")
+    assert saved["commands"].shape == (3, 7) and saved["measured_stamps"].tolist() == [4.0]

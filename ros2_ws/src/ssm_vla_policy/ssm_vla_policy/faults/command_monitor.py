@@ -118,6 +118,15 @@ class CommandMonitor:
         self.measured_stamps.append(float("nan") if stamp_s is None else stamp_s)
         self.measured_times.append(time_s)
 
+    def save(self, path) -> None:
+        """Everything recorded, as arrays (numpy .npz), for a look at a violation after the run."""
+        lost = np.array([[i, n] for i, n in sorted(self.lost_before.items())], dtype=int).reshape(-1, 2)
+        np.savez_compressed(path, times=np.array(self.times), stamps=np.array(self.stamps),
+                            commands=np.array(self.commands).reshape(-1, 7), lost_before=lost,
+                            measured_times=np.array(self.measured_times),
+                            measured_stamps=np.array(self.measured_stamps),
+                            measured=np.array(self.measured).reshape(-1, 7))
+
     # -- the checks ------------------------------------------------------------------------------------
     def full_speed_steps(self) -> np.ndarray:
         """The most one command may move each DoF (its full speed for one period, with the tolerance)."""

@@ -37,6 +37,7 @@ WALL_LIMIT_S = 150.0  # per scenario, start-up included
 RESET_SETTLE_S = 0.3
 FROZEN_AFTER_FRAMES = 5  # 0.5 s of identical frames at 10 Hz
 DIAGNOSTICS_WAIT_S = 1.5
+COMMAND_STREAM_FILE = "command_stream.npz"  # what the monitor saw, for a look at a violation afterwards
 MOVING_WAIT_S = 2.0  # sim s a fault waits past its time for the arm to move
 SEED = 300_000  # a tuning seed on variant A's layout family; the faults do not depend on it
 EXECUTOR_CHUNKS = "executor: chunks"
@@ -178,6 +179,7 @@ def run_scenario(scenario: Scenario, run_dir: Path, checkpoint: str = "", camera
     run.node_exits = [e.describe().splitlines()[0] for e in result.exits]
     if result.reason == "duration" and not run.error:
         run.error = f"not done after {WALL_LIMIT_S:.0f} s of wall time"
+    monitor.save(run_dir / COMMAND_STREAM_FILE)
     return judge(scenario, run, monitor)
 
 
