@@ -423,16 +423,3 @@ def test_after_a_jump_in_the_drivers_stamps_a_restart_takes_the_measured_gripper
     loop.run(0.05)
     assert loop.commands[-1][6] == pytest.approx(0.07)
 
-
-def test_after_a_jump_in_the_drivers_stamps_a_gripper_that_measures_as_before_keeps_its_grip():
-    # a starved executor's queue of states overflowed (its stamps jump) while the gripper held a 2 cm object closed:
-    # the restart keeps squeezing rather than opening to the measured 2 cm
-    loop = Loop()
-    loop.run(0.1)
-    commanded = loop.commands[-1].copy()
-    loop.arm = commanded.copy()
-    loop.arm[6] = commanded[6] + 0.02
-    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now)
-    loop.core.on_joint_state(loop.now, loop.arm, measured_at_s=loop.now + 0.3)
-    loop.run(0.05)
-    assert loop.commands[-1][6] == pytest.approx(commanded[6])

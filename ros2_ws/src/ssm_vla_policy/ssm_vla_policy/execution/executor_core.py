@@ -46,11 +46,7 @@ SLOWEST_COMMAND_PERIOD_S = 0.05  # 20 Hz: slower, a 10 Hz chunk's rows are no lo
 # the stream left it); farther, something else moved it (a sim reset, a push) and the restart holds where it is.
 # Tracking lag in the sim is a few mrad at full speed; the tracking-error hold trips at 0.2 rad.
 RESUME_AT_COMMAND_WITHIN_RAD = 0.05
-# After a jump in the driver's stamps, a gripper measured this much further from where it measured before the jump
-# was moved (a sim reset opens it); one that measures as before is where it was, maybe closed on an object.
-GRIPPER_MOVED_M = 0.005
-# A free gripper measures within this of its command; one further from it, and not moved, is closed on something.
-GRIPPER_TRACKS_M = 0.001
+GRIPPER_MOVED_M = 0.005  # after a jump in the driver's stamps, a gripper this far from its command was moved
 
 
 class State(enum.Enum):
@@ -128,7 +124,6 @@ class ExecutorCore:
         self._sent: deque[np.ndarray] = deque(maxlen=2)  # the last two commands, for the safety rules
         self._needs_reset = True
         self._stamps_jumped = False  # states went missing by the driver's own stamps (a reset, a driver stall)
-        self._gripper_before_jump: float | None = None  # the gripper's measurement before the stamps jumped
         self._last_sent_s = float("-inf")  # when the last command was made
         self._restarted_s = float("-inf")  # when the executor last started again from the measured arm
         self.firmware = Verdict(Severity.OK, "")  # the newest arm_status verdict
@@ -158,9 +153,7 @@ class ExecutorCore:
             # States went missing (a driver stall, a sim reset): whatever was planned from the old ones is
             # void. The next cycle stops the arm from where the stream is, or holds where a jump took it.
             self._needs_reset = True
-            if by_stamps and not self._stamps_jumped:
-                self._stamps_jumped = True
-                self._gripper_before_jump = float(self._history[-1][1][6])
+            self._stamps_jumped = self._stamps_jumped or by_stamps
             self._drop_chunks()
         self._history.append((now_s, positions))
         self.safety.state_watchdog.feed(now_s)
@@ -268,9 +261,8 @@ class ExecutorCore:
             self._needs_reset = False
             self._restarted_s = now_s
             recent = now_s - self._last_sent_s <= self.config.safety.state_timeout_s
-            # after a jump in stamps the gripper may have been moved too (a reset opens it)
-            gripper_moved = stamps_jumped and abs(measured[6] - self._gripper_before_jump) > GRIPPER_MOVED_M
-            if recent and self._at_last_command(measured) and not gripper_moved:
+            # after a jump in stamps the gripper may have been moved too (a reset opens it): then not "still there"
+            if recent and self._at_last_command(measured, with_gripper=stamps_jumped):
                 # The stream stopped for a moment at most and the arm is where it left it: stop from the stream's
                 # own motion within the jerk limits. Starting over at rest would stop a moving arm in one command.
                 self._stop(State.HOLDING)
@@ -279,15 +271,10 @@ class ExecutorCore:
                 # At rest where the arm is (or at the last command, while it is still there), never outside its
                 # limits: contact can push a joint past one (the sim does), and a hold there would be refused
                 # by the driver on every cycle.
-                # After a jump in the driver's stamps (a reset, a stall) the arm may have been moved meanwhile:
-                # start at the measurement. Resuming at the last command there would also make a lock-step run
-                # depend on whether this executor had sent one before the reset. A gripper closed on something
-                # keeps its command unless it measures as moved: a starved executor also sees the stamps jump (its
-                # queue of states overflows), and the measured opening of a closed grip is the object's width.
+                # After a jump in the driver's stamps (a reset, a stall) the arm may have been moved meanwhile,
+                # gripper included: start at the measurement. Resuming at the last command there would also make
+                # a lock-step run depend on whether this executor had sent one before the reset.
                 start = self._within_limits(measured) if stamps_jumped else self._resume_point(measured)
-                if stamps_jumped and not gripper_moved and self._sent and \
-                        abs(self._sent[-1][6] - measured[6]) > GRIPPER_TRACKS_M:
-                    start[6] = self._within_limits(self._sent[-1])[6]
                 self.trajectory.reset(start)
                 self._sent.clear()
                 self._sent.extend([start.copy(), start.copy()])
@@ -353,9 +340,11 @@ class ExecutorCore:
         out[6] = min(max(out[6], 0.0), self.description.gripper_max_opening)
         return out
 
-    def _at_last_command(self, measured: np.ndarray) -> bool:
+    def _at_last_command(self, measured: np.ndarray, with_gripper: bool = False) -> bool:
         last = self._sent[-1] if self._sent else None
-        return last is not None and float(np.max(np.abs(measured[:6] - last[:6]))) <= RESUME_AT_COMMAND_WITHIN_RAD
+        if last is None or float(np.max(np.abs(measured[:6] - last[:6]))) > RESUME_AT_COMMAND_WITHIN_RAD:
+            return False
+        return not with_gripper or abs(measured[6] - last[6]) <= GRIPPER_MOVED_M
 
     def _resume_point(self, measured: np.ndarray) -> np.ndarray:
         """Where a restart holds, at rest: the last command while the arm is still there, so the stream does not
