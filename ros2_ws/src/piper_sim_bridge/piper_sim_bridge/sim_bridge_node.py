@@ -103,6 +103,11 @@ FAULT_PARAMETERS = ("fault_arm_status", "fault_err_code", "fault_ctrl_mode", "fa
 STATE_FAULT_PARAMETERS = ("fault_joint_states", "fault_joint_states_joint")
 
 
+def state_fault_from_parameters(values: dict) -> JointStateFault:
+    """The joint-state fault the fault_joint_states parameters describe; ValueError names a bad one."""
+    return JointStateFault(kind=values["fault_joint_states"], joint=values["fault_joint_states_joint"])
+
+
 def fault_from_parameters(values: dict) -> FirmwareFault:
     """The injected fault the fault_* parameters describe; ValueError names a bad one."""
     def joints(name: str) -> tuple[int, ...]:
@@ -186,7 +191,7 @@ class SimBridgeNode(Node):
                                                 read_only=False),
         }
         try:
-            self._state_fault = JointStateFault(*state_fault_values.values())
+            self._state_fault = state_fault_from_parameters(state_fault_values)
         except ValueError as exc:
             raise NodeConfigError(str(exc)) from None
         self._state_fault_values = state_fault_values
@@ -341,28 +346,24 @@ class SimBridgeNode(Node):
 
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         state_faults = {p.name: p.value for p in parameters if p.name in STATE_FAULT_PARAMETERS}
-        if state_faults:
-            values = {**self._state_fault_values, **state_faults}
-            try:
-                state_fault = JointStateFault(*values.values())
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-            with self._lock:
-                self._state_fault, self._state_fault_values = state_fault, values
-            self.get_logger().warn(f"{DRIVER.joint_states} fault injected: {state_fault}" if state_fault.kind else
-                                   f"{DRIVER.joint_states} fault cleared")
         faults = {p.name: p.value for p in parameters if p.name in FAULT_PARAMETERS}
-        if not faults:
+        if not state_faults and not faults:
             return SetParametersResult(successful=True)
-        values = {**self._fault_values, **faults}
+        # every parameter the callback is given is checked before any applies (set_parameters gives them one by one)
+        state_values, values = {**self._state_fault_values, **state_faults}, {**self._fault_values, **faults}
         try:
-            fault = fault_from_parameters(values)
+            state_fault, fault = state_fault_from_parameters(state_values), fault_from_parameters(values)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
+            self._state_fault, self._state_fault_values = state_fault, state_values
             self._fault, self._fault_values = fault, values
-        self.get_logger().warn(f"arm_status fault injected: {fault}" if fault != FirmwareFault() else
-                               "arm_status faults cleared")
+        if state_faults:
+            self.get_logger().warn(f"{DRIVER.joint_states} fault injected: {state_fault}" if state_fault.kind else
+                                   f"{DRIVER.joint_states} fault cleared")
+        if faults:
+            self.get_logger().warn(f"arm_status fault injected: {fault}" if fault != FirmwareFault() else
+                                   "arm_status faults cleared")
         return SetParametersResult(successful=True)
 
     def _on_reset(self, request: ResetEpisode.Request, response: ResetEpisode.Response):
@@ -530,18 +531,19 @@ class SimBridgeNode(Node):
     def _publish_state(self, now_s: float, frame: bool) -> None:
         t = to_time(now_s)
         robot = self._world.robot_state()
-        fields = joint_state_fields(robot)
-        names, position, velocity, effort = fields
+        names, position, velocity, effort = joint_state_fields(robot)
         state = JointState(name=names, position=position, velocity=velocity, effort=effort)
         state.header.stamp = t
-        faulted = faulted_joint_state(self._state_fault, *fields)
+        published = state  # what joint_states_single carries: the state, unless a test injects a fault into it
+        if self._state_fault.kind:
+            faulted = faulted_joint_state(self._state_fault, names, position, velocity, effort)
+            published = None if faulted is None else JointState(
+                header=state.header, name=faulted[0], position=faulted[1], velocity=faulted[2], effort=faulted[3])
         flange = pose_message(self._world.link_pose("link6"))
         stamped = PoseStamped(pose=flange)
         stamped.header.stamp, stamped.header.frame_id = t, "base_link"
         sent = [(self._clock_pub, Clock(clock=t)), (self._pose_pub, flange), (self._pose_stamped_pub, stamped)]
-        if faulted is not None:
-            published = JointState(name=faulted[0], position=faulted[1], velocity=faulted[2], effort=faulted[3])
-            published.header.stamp = t
+        if published is not None:  # a dropped-states fault publishes none
             sent.insert(1, (self._state_pub, published))
         images = []
         if frame:
