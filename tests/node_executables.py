@@ -5,5 +5,6 @@ NODE_EXECUTABLES = [
     ("ssm_vla_policy", "executor"),
     ("ssm_vla_policy", "camera_ingest"),
     ("ssm_vla_policy", "recorder"),
+    ("ssm_vla_policy", "robot_state"),
     ("piper_sim_bridge", "sim_bridge"),
 ]

@@ -41,7 +41,7 @@ def test_failure_under_json_is_still_exactly_one_object(argv):
 def test_graph_json_is_one_object_describing_the_nodes():
     result = single_json_object(ssm_vla("graph", "--profile", "robot", "--json").stdout)
     assert result["profile"] == "robot"
-    assert [n["name"] for n in result["nodes"]] == ["camera_ingest", "executor", "policy"]
+    assert [n["name"] for n in result["nodes"]] == ["camera_ingest", "executor", "robot_state", "policy"]
 
 
 def test_graph_options_reach_the_nodes():

@@ -21,11 +21,17 @@ def names(graph):
 
 
 def test_sim_graph_starts_the_bridge_first_and_the_policy_last():
-    assert names(build_graph(GraphOptions(profile="sim"))) == ["piper_sim_bridge", "camera_ingest", "executor", "policy"]
+    assert names(build_graph(GraphOptions(profile="sim"))) == ["piper_sim_bridge", "camera_ingest", "executor",
+                                                              "robot_state", "policy"]
 
 
 def test_robot_graph_leaves_the_arm_to_the_real_driver():
-    assert names(build_graph(GraphOptions(profile="robot"))) == ["camera_ingest", "executor", "policy"]
+    assert names(build_graph(GraphOptions(profile="robot"))) == ["camera_ingest", "executor", "robot_state", "policy"]
+
+
+def test_the_robot_model_is_optional_and_never_stops_the_graph():
+    assert "robot_state" not in names(build_graph(GraphOptions(robot_model=False)))
+    assert build_graph(GraphOptions(profile="robot")).node("robot_state").required is False
 
 
 def test_record_adds_the_recorder_with_its_output_directory():
@@ -114,7 +120,7 @@ def test_parameters_document_is_in_ros2_params_file_form():
 def test_in_simulation_every_node_but_the_bridge_runs_on_sim_time():
     graph = build_graph(GraphOptions(profile="sim", record=True))
     assert {s.name for s in graph.nodes if s.parameters.get("use_sim_time")} == {
-        "camera_ingest", "executor", "recorder", "policy"}
+        "camera_ingest", "executor", "robot_state", "recorder", "policy"}
     assert "use_sim_time" not in graph.node("piper_sim_bridge").parameters  # it is the clock
 
 
@@ -201,7 +207,9 @@ def test_launch_file_starts_exactly_the_graph_with_its_options(launch_stubs):
     cell = str(cell_params_file(expected))  # the robot cell's file first, so the graph's own parameters win
     assert [n.kwargs["parameters"] for n in nodes] == [[cell, s.parameters] for s in expected.nodes]
     assert [n.kwargs["remappings"] for n in nodes] == [list(s.remappings) for s in expected.nodes]
-    assert all(n.kwargs["on_exit"] is not None for n in nodes)  # every node is required
+    # a required node's exit stops the launch; the others' (the robot model for viewers) does not
+    assert [n.kwargs["on_exit"] is not None for n in nodes] == [s.required for s in expected.nodes]
+    assert not all(s.required for s in expected.nodes)
 
 
 def test_launch_file_refuses_a_malformed_boolean(launch_stubs):

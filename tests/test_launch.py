@@ -42,10 +42,10 @@ def test_demo_runs_the_bundled_policy_closed_loop_and_says_where_the_rollout_is(
 
 def test_sigint_stops_the_graph_and_every_node_exits_zero(tmp_path, processes, ros_node):
     launcher = processes.start([VENV_BIN / "ssm-vla", "launch", "--profile", "robot", "--run-dir", tmp_path, "--json"])
-    for name in ("camera_ingest", "executor", "policy"):
+    for name in ("camera_ingest", "executor", "robot_state", "policy"):
         assert wait_for_node(ros_node, name, timeout_s=40), f"{name} never came up"
     nodes = children_of(launcher.pid)
-    assert len(nodes) == 3
+    assert len(nodes) == 4
 
     launcher.send_signal(signal.SIGINT)
     out, err = launcher.communicate(timeout=30)
@@ -53,7 +53,7 @@ def test_sigint_stops_the_graph_and_every_node_exits_zero(tmp_path, processes, r
     result = single_json_object(out)
     assert launcher.returncode == 0, err
     assert result["stopped_by"] == "signal"
-    assert result["returncodes"] == {"camera_ingest": 0, "executor": 0, "policy": 0}
+    assert result["returncodes"] == {"camera_ingest": 0, "executor": 0, "robot_state": 0, "policy": 0}
     assert children_of(launcher.pid) == [] and not any(Path(f"/proc/{pid}").exists() for pid in nodes)
 
 

@@ -57,6 +57,11 @@ class StackTopics:
     instruction: str = "instruction"  # std_msgs/String
     episode_status: str = "episode_status"  # ssm_vla_msgs/EpisodeStatus
     diagnostics: str = "/diagnostics"  # diagnostic_msgs/DiagnosticArray (absolute, as ROS tools expect)
+    # The robot model, as robot_state_publisher publishes it: std_msgs/String (URDF, latched), and the frame tree
+    # as tf2_msgs/TFMessage (absolute, as tf2 listeners expect)
+    robot_description: str = "robot_description"
+    tf: str = "/tf"
+    tf_static: str = "/tf_static"
     set_instruction_service: str = "set_instruction"  # ssm_vla_msgs/srv/SetInstruction
     pause_policy_service: str = "pause_policy"  # std_srvs/srv/SetBool: true pauses (no chunks), false resumes
     # The policy's VisualCoT: its predicted next frame of the scene camera (rgb8; 32FC1 metres), for viewers

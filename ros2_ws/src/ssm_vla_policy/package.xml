@@ -20,6 +20,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ssm_vla_msgs</exec_depend>
   <exec_depend>piper_msgs</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <!-- Python packages from PyPI (pinned in the repository's constraints.txt); rosdep keys where they exist. -->

@@ -27,6 +27,7 @@ setup(
             "executor = ssm_vla_policy.nodes.executor_node:main",
             "camera_ingest = ssm_vla_policy.nodes.camera_ingest_node:main",
             "recorder = ssm_vla_policy.nodes.recorder_node:main",
+            "robot_state = ssm_vla_policy.nodes.robot_state_node:main",
             "ssm-vla = ssm_vla_policy.cli.main:main",
         ],
     },

@@ -87,6 +87,9 @@ class GraphOptions:
     # the robot cell's params file (config/robot.yaml explains it); empty: the shipped robot.yaml for the robot
     # profile, none for the sim (whose cell is the code's defaults, which robot.yaml ships)
     cell_params: str = ""
+    # the robot model on the graph (robot_description, /tf, /tf_static) for RViz and Foxglove: the robot_state
+    # node. Evaluation, collection and fault runs leave it out: nothing in them reads it.
+    robot_model: bool = True
 
 
 def build_graph(options: GraphOptions | None = None) -> Graph:
@@ -146,6 +149,9 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
     if options.profile == "robot":
         executor_parameters["realtime_priority"] = ROBOT_CONTROL_PRIORITY
     nodes.append(NodeSpec("ssm_vla_policy", "executor", "executor", executor_parameters, remappings=executor_remaps))
+    if options.robot_model:
+        # Not required: a viewer's frame tree going away must not stop the arm's graph.
+        nodes.append(NodeSpec("ssm_vla_policy", "robot_state", "robot_state", dict(sim_time), required=False))
     if options.record:
         recorder = {"output_dir": options.bag_dir, "compression": options.bag_compression, **sim_time}
         nodes.append(NodeSpec("ssm_vla_policy", "recorder", "recorder", recorder))

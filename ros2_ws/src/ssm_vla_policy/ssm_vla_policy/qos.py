@@ -42,3 +42,8 @@ STATUS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # The same streams for a tool that must see every message in order (the evaluator, which scores episodes
 # from episode_status): the last 50.
 STATUS_BUFFERED = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+
+# The frame tree, as tf2's own broadcasters publish it: static transforms latched for a late listener, the
+# moving joints' transforms reliable with a deep queue (tf2 listeners buffer them by stamp).
+TF_STATIC = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TF = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

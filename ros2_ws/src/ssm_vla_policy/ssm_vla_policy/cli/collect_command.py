@@ -60,7 +60,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     out.mkdir(parents=True, exist_ok=True)
     options = GraphOptions(profile="sim", timing_mode="lockstep", record=True, bag_dir=str(out.resolve()),
                            expert_policy=True, action_space=args.action_space, scene_variant=args.variant,
-                           camera_size=args.camera_size)
+                           camera_size=args.camera_size, robot_model=False)
     graph = build_graph(options)
 
     from tqdm import tqdm

@@ -113,7 +113,8 @@ def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
                         instruction_from_episode=True,  # --instructions travel with the episode too
                         expert_policy=expert, checkpoint="" if expert else args.checkpoint_path,
                         device=args.device, camera_size=camera_size, policy_latency_s=args.latency,
-                        replan_every=args.replan_every, policy_threads=args.threads, flow_noise=args.flow_noise)
+                        replan_every=args.replan_every, policy_threads=args.threads, flow_noise=args.flow_noise,
+                        robot_model=False)
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:

@@ -102,7 +102,7 @@ def _demo_handler(args: argparse.Namespace) -> CommandResult:
     out.mkdir(parents=True, exist_ok=True)
     graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", checkpoint=str(checkpoint),
                                      scene_variant=args.variant, camera_size=camera_size,
-                                     publish_visual_cot=True, instruction_from_episode=True))
+                                     publish_visual_cot=True, instruction_from_episode=True, robot_model=False))
     print(describe_graph(graph), file=sys.stderr)
     print(f"instruction: {chain.instructions[0]!r} (task {chain.tasks[0]}, variant {args.variant}, seed {args.seed})",
           file=sys.stderr)

@@ -91,7 +91,7 @@ def sim_fault_graph(relayed: tuple[str, ...], optional: tuple[str, ...] = (), mo
     options = GraphOptions(profile="sim", timing_mode="realtime", scene_variant="A", expert_policy=not model,
                            checkpoint=checkpoint if model else "", camera_size=camera_size,
                            instruction_from_episode=model, record=bag_dir is not None,
-                           bag_dir=str(bag_dir or "bags"))
+                           bag_dir=str(bag_dir or "bags"), robot_model=False)
     graph = build_graph(options)
     nodes = []
     for spec in graph.nodes:

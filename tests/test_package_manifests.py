@@ -1,0 +1,48 @@
+"""Each ROS package's package.xml lists every ROS package its Python code imports, so rosdep and colcon install
+and order what a real Jazzy robot needs."""
+
+from __future__ import annotations
+
+import ast
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+WORKSPACE = Path(__file__).resolve().parents[1] / "ros2_ws" / "src"
+PYTHON_PACKAGES = ("ssm_vla_policy", "piper_sim_bridge")
+DEPEND_TAGS = ("depend", "exec_depend", "build_depend")
+# Imported only inside the commands that need the simulator, which say in one line that it is missing
+# (tests/test_without_the_simulator.py): the robot package must not depend on the sim, which sits above it.
+OPTIONAL = {"ssm_vla_policy": {"piper_sim_bridge"}}
+
+
+def ros_packages() -> set[str]:
+    """Every package in the ament index of the prefixes this environment uses (what `ros2 pkg list` shows)."""
+    found = set()
+    for prefix in os.environ["AMENT_PREFIX_PATH"].split(os.pathsep):
+        index = Path(prefix) / "share" / "ament_index" / "resource_index" / "packages"
+        if index.is_dir():
+            found |= {p.name for p in index.iterdir()}
+    return found
+
+
+def imported_top_level(package_dir: Path) -> set[str]:
+    names = set()
+    for source in package_dir.rglob("*.py"):
+        for node in ast.walk(ast.parse(source.read_text(encoding="utf-8"), str(source))):
+            if isinstance(node, ast.Import):
+                names |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names.add(node.module.split(".")[0])
+    return names
+
+
+@pytest.mark.parametrize("package", PYTHON_PACKAGES)
+def test_every_imported_ros_package_is_a_dependency_in_package_xml(package):
+    manifest = ET.parse(WORKSPACE / package / "package.xml").getroot()
+    listed = {e.text.strip() for tag in DEPEND_TAGS for e in manifest.iter(tag)}
+    imported = imported_top_level(WORKSPACE / package / package) | imported_top_level(WORKSPACE / package / "launch")
+    missing = sorted((imported & ros_packages()) - listed - {package} - OPTIONAL.get(package, set()))
+    assert missing == [], f"{package}/package.xml does not list {missing}"
