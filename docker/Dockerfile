@@ -24,7 +24,7 @@ RUN apt-get update \
       ros-jazzy-rosidl-default-generators ros-jazzy-rosidl-default-runtime \
       ros-jazzy-rclpy ros-jazzy-rmw-fastrtps-cpp \
       ros-jazzy-launch ros-jazzy-launch-ros ros-jazzy-ros2launch ros-jazzy-ros2run \
-      ros-jazzy-common-interfaces ros-jazzy-diagnostic-msgs ros-jazzy-std-srvs \
+      ros-jazzy-common-interfaces ros-jazzy-diagnostic-msgs ros-jazzy-std-srvs ros-jazzy-tf2-msgs \
  && rm -rf /var/lib/apt/lists/*
 
 # Python deps go into a venv, not into the system Python with PIP_BREAK_SYSTEM_PACKAGES: pip can then
