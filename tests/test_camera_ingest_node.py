@@ -160,7 +160,7 @@ def test_instruction_from_the_topic_and_the_service_reach_the_observations(graph
 def test_bad_parameters_exit_with_code_2_and_say_why(processes):
     proc = processes.start([INGEST, "--ros-args", "-p", "source:=usb"])
     assert proc.wait(30) == 2
-    assert "source must be one of topics, opencv" in proc.stderr.read()
+    assert "parameter source must be one of 'topics', 'opencv'" in proc.stderr.read()
 
 
 def test_with_the_lockstep_sim_bridge_each_frame_set_gets_an_observation_at_its_sim_time(processes, ros_node):

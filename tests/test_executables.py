@@ -14,6 +14,8 @@ from node_executables import NODE_EXECUTABLES
 from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters, SetParameters
 from rclpy.parameter import Parameter
 from ros_helpers import spin_until, wait_for_node
+from ssm_vla.config import parameters_of
+from ssm_vla_policy.parameters import installed_node_parameters
 
 pytestmark = pytest.mark.ros
 
@@ -76,6 +78,11 @@ RUN_TIME_PARAMETERS = {
 }
 
 
+RCLPY_OWN = {"use_sim_time", "start_type_description_service"}  # every rclpy node has these
+NODE_NAMES = {"policy_node": "policy", "sim_bridge": "piper_sim_bridge", "camera_ingest": "camera_ingest",
+              "executor": "executor", "recorder": "recorder", "robot_state": "robot_state"}  # executable -> node name, where they differ
+
+
 def _call(node, client, request):
     assert spin_until(node, client.service_is_ready, 30), client.srv_name
     future = client.call_async(request)
@@ -95,6 +102,9 @@ def test_every_parameter_is_read_only_unless_the_node_applies_it_at_run_time(pac
                       DescribeParameters.Request(names=list(names))).descriptors
     writable = sorted(d.name for d in described if not d.read_only and d.name not in RUN_TIME_PARAMETERS)
     assert writable == [], f"{executable}: writable but read once: {writable}"
+    # Declared from one place: the node's parameters dataclass (what docs/PARAMETERS.md is generated from).
+    declared = {info.name for info in parameters_of(installed_node_parameters()[NODE_NAMES[executable]])}
+    assert set(names) - RCLPY_OWN == declared
 
 
 def test_setting_a_read_only_parameter_at_run_time_is_refused_with_the_reason(processes, ros_node):

@@ -215,5 +215,5 @@ def test_an_unknown_compression_exits_with_a_one_line_error(processes, tmp_path)
     proc = processes.start([find_executable("ssm_vla_policy", "recorder"), "--ros-args",
                             "-p", "compression:=lzma"])
     _, err = proc.communicate(timeout=20)
-    assert proc.returncode == 2 and "compression must be 'none' or 'zstd'" in err
+    assert proc.returncode == 2 and "parameter compression must be one of 'none', 'zstd'" in err
 

@@ -116,7 +116,7 @@ def test_free_running_lock_step_moves_sim_time_on_by_itself(processes, ros_node)
 
 
 @pytest.mark.parametrize("parameter, value, reason", [
-    ("timing_mode", "fast", "timing_mode must be 'realtime' or 'lockstep'"),
+    ("timing_mode", "fast", "parameter timing_mode must be one of 'realtime', 'lockstep'"),
     ("lockstep_wait_for", "policy", "lockstep_wait_for: unknown stream(s) ['policy']"),
     ("camera_rate_hz", "7.0", "camera_rate_hz must divide 200 Hz"),
     ("lockstep_policy_latency_s", "0.1", "lockstep_policy_latency_s must be in [0, 0.1) s"),

@@ -39,26 +39,94 @@ def from_mapping(cls: type[T], data: typing.Mapping[str, Any], where: str = "con
         raise ConfigError(f"{where}: {exc}") from None
 
 
-def bounded(default: float, low: float, high: float) -> Any:
-    """A dataclass field holding a number that must lie in [low, high] (check with `check_bounds`). The bounds
-    live in the field's metadata, so a ROS node declares the same range (`field_bounds`) that the config
-    enforces."""
-    return dataclasses.field(default=default, metadata={"bounds": (low, high)})
+def param(default: Any = dataclasses.MISSING, doc: str = "", *, bounds: tuple[float, float] | None = None,
+          choices: tuple[str, ...] | None = None, run_time: bool = False,
+          default_factory: Any = dataclasses.MISSING) -> Any:
+    """A dataclass field that is also a node parameter, declared once: its default, what it means (`doc`, the
+    parameter's description), its inclusive range (`bounds`, checked by `check_bounds` and shown by
+    `ros2 param describe`), the values it may take (`choices`), and whether the node applies it at run time
+    (`run_time`; every other parameter is read-only, as the nodes read them once)."""
+    metadata: dict[str, Any] = {"doc": doc, "run_time": run_time}
+    if bounds is not None:
+        metadata["bounds"] = (bounds[0], bounds[1])
+    if choices is not None:
+        metadata["choices"] = tuple(choices)
+    return dataclasses.field(default=default, default_factory=default_factory, metadata=metadata)
 
 
-def field_bounds(cls: type, name: str) -> tuple[float, float] | None:
-    """The [low, high] a `bounded` field of dataclass `cls` allows, or None for a field without bounds."""
-    return next(f.metadata.get("bounds") for f in dataclasses.fields(cls) if f.name == name)
+def bounded(default: float, low: float, high: float, doc: str = "") -> Any:
+    """A dataclass field holding a number that must lie in [low, high] (check with `check_bounds`): `param` with
+    bounds."""
+    return param(default, doc, bounds=(low, high))
+
+
+def mirror(cls: type, name: str, doc: str | None = None) -> Any:
+    """A field with the default, range, choices and description of field `name` of config dataclass `cls`, for a
+    node's parameters that set that config (the fact stays in one place). `doc` replaces the description."""
+    source = next((f for f in dataclasses.fields(cls) if f.name == name), None)
+    if source is None:
+        raise TypeError(f"{cls.__name__} has no field {name!r}")
+    metadata = dict(source.metadata)
+    if doc is not None:
+        metadata["doc"] = doc
+    return dataclasses.field(default=source.default, default_factory=source.default_factory, metadata=metadata)
 
 
 def check_bounds(obj: Any, where: str) -> None:
-    """Raise ConfigError naming the first `bounded` field of `obj` outside its range (NaN is outside)."""
+    """Raise ConfigError naming the first field of `obj` outside its `bounds` (NaN is outside) or its `choices`."""
     for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
         if "bounds" in f.metadata:
             low, high = f.metadata["bounds"]
-            value = getattr(obj, f.name)
             if not low <= value <= high:
                 raise ConfigError(f"{where} {f.name} must be in [{low:g}, {high:g}], got {value}")
+        if "choices" in f.metadata and value not in f.metadata["choices"]:
+            raise ConfigError(f"{where} {f.name} must be one of {', '.join(map(repr, f.metadata['choices']))}, "
+                              f"got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class ParameterInfo:
+    """One node parameter as the field that declares it says."""
+
+    name: str
+    default: Any  # ROS form: tuples become lists
+    description: str
+    bounds: tuple[float, float] | None
+    choices: tuple[str, ...] | None
+    run_time: bool
+
+
+def parameters_of(cls: type) -> tuple[ParameterInfo, ...]:
+    """The parameters a node declares from its parameters dataclass `cls`: every field, each with a description."""
+    out = []
+    for f in dataclasses.fields(cls):
+        if not f.metadata.get("doc"):
+            raise TypeError(f"{cls.__name__}.{f.name} has no description: declare it with param(..., doc)")
+        default = f.default_factory() if f.default is dataclasses.MISSING else f.default
+        out.append(ParameterInfo(f.name, list(default) if isinstance(default, tuple) else default, f.metadata["doc"],
+                                 f.metadata.get("bounds"), f.metadata.get("choices"), f.metadata.get("run_time",
+                                                                                                     False)))
+    return tuple(out)
+
+
+def _number(value: float) -> str:
+    return str(value) if isinstance(value, int) else f"{value:g}"
+
+
+def parameters_markdown(nodes: typing.Mapping[str, type]) -> str:
+    """The parameter table of each node ({node name: parameters dataclass}), as docs quote it."""
+    lines = []
+    for node, cls in nodes.items():
+        lines += [f"### `{node}`", "", "| parameter | default | range | set at run time | description |",
+                  "|---|---|---|---|---|"]
+        for info in parameters_of(cls):
+            span = (f"[{_number(info.bounds[0])}, {_number(info.bounds[1])}]" if info.bounds else
+                    ", ".join(f"`{c!r}`" for c in info.choices) if info.choices else "")
+            lines.append(f"| `{info.name}` | `{info.default!r}` | {span} | {'yes' if info.run_time else 'no'} | "
+                         f"{info.description} |")
+        lines.append("")
+    return "\n".join(lines)
 
 
 def load_yaml(cls: type[T], path: str | Path) -> T:

@@ -18,5 +18,9 @@ setup(
     description="PyBullet stand-in for the AgileX Piper behind its ROS 2 driver's interface.",
     license="Apache-2.0",
     extras_require={"test": ["pytest"]},
-    entry_points={"console_scripts": ["sim_bridge = piper_sim_bridge.sim_bridge_node:main"]},
+    entry_points={
+        "console_scripts": ["sim_bridge = piper_sim_bridge.sim_bridge_node:main"],
+        # its nodes' parameters, for `ssm-vla graph --params` (which cannot import the sim: it sits above)
+        "ssm_vla.node_parameters": ["piper_sim_bridge = piper_sim_bridge.parameters:NODE_PARAMETERS"],
+    },
 )

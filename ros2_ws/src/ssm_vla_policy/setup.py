@@ -30,5 +30,6 @@ setup(
             "robot_state = ssm_vla_policy.nodes.robot_state_node:main",
             "ssm-vla = ssm_vla_policy.cli.main:main",
         ],
+        "ssm_vla.node_parameters": ["ssm_vla_policy = ssm_vla_policy.parameters:NODE_PARAMETERS"],
     },
 )

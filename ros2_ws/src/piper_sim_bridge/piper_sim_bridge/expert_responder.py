@@ -23,21 +23,20 @@ from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import ActionChunk, Observation, StageTiming
 from ssm_vla_policy import qos
 from ssm_vla_policy.chunk_messages import chunk_message
-from ssm_vla_policy.node_runtime import ERROR, OK, NodeConfigError, declare, diagnostic_status, to_seconds
+from ssm_vla_policy.node_runtime import ERROR, OK, NodeConfigError, diagnostic_status, to_seconds
 
 DIAGNOSTIC_NAME = "sim_bridge: expert"
 
 
 class ExpertResponder:
     def __init__(self, node: Node, lock: threading.RLock, control_hz: float,
-                 publish_diagnostics: Callable[[], None]):
+                 publish_diagnostics: Callable[[], None], space: str, horizon: int, period_s: float):
+        """`space`, `horizon`, `period_s`: the bridge's expert_* parameters (piper_sim_bridge/parameters.py)."""
         self._node = node
         self._lock = lock
         self._control_hz = control_hz
         self._publish_diagnostics = publish_diagnostics
-        space = declare(node, "expert_action_space", "ee_delta@1", "Action space of the expert's chunks.")
-        self._horizon = declare(node, "expert_horizon", 10, "Actions per expert chunk.")
-        period_s = declare(node, "expert_period_s", 0.1, "Time between the rows of an expert chunk (s).")
+        self._horizon = horizon
         try:
             self._space = get_action_space(space)
         except KeyError as exc:

@@ -38,7 +38,6 @@ from std_msgs.msg import Bool, Header
 
 from piper_sim_bridge.driver_interface import (
     CommandRejected,
-    JOINT_STATE_FAULTS,
     FirmwareFault,
     JointStateFault,
     arm_status_fields,
@@ -47,9 +46,10 @@ from piper_sim_bridge.driver_interface import (
     joint_state_fields,
     parse_joint_command,
 )
-from piper_sim_bridge.episodes import SETTLE_S, START_POSES, EpisodeRun, plan_episode
+from piper_sim_bridge.episodes import SETTLE_S, EpisodeRun, plan_episode
 from piper_sim_bridge.expert_responder import ExpertResponder
 from piper_sim_bridge.lockstep import STREAMS, StampBarrier
+from piper_sim_bridge.parameters import SimBridgeParameters
 from piper_sim_bridge.ros_conversions import episode_status, image_messages, pose_message
 from piper_sim_bridge.task_suite import load_suite
 from piper_sim_bridge.world import DEFAULT_CAMERAS, CameraConfig, JointTarget, PiperWorld, RenderError
@@ -64,7 +64,7 @@ from ssm_vla_policy.node_runtime import (
     DiagnosticsPublisher,
     NodeConfigError,
     RCLError,
-    declare,
+    declare_parameters,
     diagnostic_status,
     run_node,
     to_seconds,
@@ -134,72 +134,25 @@ def fault_from_parameters(values: dict) -> FirmwareFault:
 class SimBridgeNode(Node):
     def __init__(self) -> None:
         super().__init__("piper_sim_bridge")
-        self._variant = declare(self, "scene_variant", "A", "Scene variant to start in: A, B, C (train) or D (test).")
-        self._mode = declare(self, "timing_mode", "realtime", "'realtime' or 'lockstep' (as fast as the graph answers).")
-        wait_for = _csv(declare(self, "lockstep_wait_for", "",
-                                "Comma-separated streams lock-step waits for: joint_command (every tick), "
-                                "action_chunk (every camera frame), chunk_receipt (with action_chunk: a frame answered "
-                                "with a chunk waits until the executor has it), episode (the policy's acknowledgement "
-                                "of each episode and subtask start). Empty: free-running."))
-        self._wait_warn_s = declare(self, "lockstep_warn_after_s", 5.0, "Warn when a lock-step wait exceeds this (wall s).",
-                                   bounds=(0.1, 3600.0))
-        self._answer_latency_s = declare(
-            self, "lockstep_policy_latency_s", 0.0,
-            "Sim time a policy answer takes in lock-step: a frame's action chunk is awaited before sim time passes "
-            "frame time + this (0: before leaving the frame's tick). Less than one camera period.")
-        camera_names = declare(self, "cameras", [c.name for c in DEFAULT_CAMERAS], "Cameras to render and publish.")
-        width = declare(self, "camera_width", 128, "Camera image width in pixels.", bounds=(8, 2048))
-        height = declare(self, "camera_height", 128, "Camera image height in pixels.", bounds=(8, 2048))
-        camera_hz = declare(self, "camera_rate_hz", 10.0, "Camera frame rate in sim time (divides 200 Hz).")
-        tasks = _csv(declare(self, "episode_tasks", "put_ball_in_box",
-                             "Comma-separated task chain of the first episode (empty: a random 5-task chain)."))
-        seed = declare(self, "episode_seed", 0, "Seed of the first episode.", bounds=(0, 2**31 - 1))
-        self._enabled = declare(self, "start_enabled", False, "Start with the arm enabled (the real one starts disabled).")
-        self._start_pose = declare(self, "start_pose", "home",
-                                   "Arm pose every episode starts in: 'home' (as the demonstrations) or 'rest' (the "
-                                   "power-on rest pose, all joints at 0 rad, on joint2's and joint3's limits).")
-        if self._start_pose not in START_POSES:
-            raise NodeConfigError(f"start_pose must be one of {', '.join(START_POSES)}, got {self._start_pose!r}")
-        fault_values = {
-            "fault_arm_status": declare(self, "fault_arm_status", 0, "Tests: arm_status code to report (0 normal, "
-                                        "1 e-stop, 7 collision, ...: firmware_status.py); settable at run time.",
-                                        read_only=False, bounds=(0, 255)),
-            "fault_err_code": declare(self, "fault_err_code", 0, "Tests: err_code to report; settable at run time.",
-                                      read_only=False, bounds=(0, 65535)),
-            "fault_ctrl_mode": declare(self, "fault_ctrl_mode", -1, "Tests: ctrl_mode to report (-1: the sim's own; "
-                                       "2 teach, 3 Ethernet, ...); settable at run time.",
-                                       read_only=False, bounds=(-1, 255)),
-            "fault_angle_limit_joints": declare(self, "fault_angle_limit_joints", "", "Tests: joints (1..6, "
-                                                "comma-separated) to flag at an angle limit; settable at run time.",
-                                                read_only=False),
-            "fault_communication_joints": declare(self, "fault_communication_joints", "", "Tests: joints (1..6, "
-                                                  "comma-separated) to flag with a communication error; settable at run time.",
-                                                  read_only=False),
-        }
+        p = declare_parameters(self, SimBridgeParameters, "piper_sim_bridge parameters")
+        self._variant, self._mode, wait_for = p.scene_variant, p.timing_mode, _csv(p.lockstep_wait_for)
+        self._wait_warn_s, self._answer_latency_s = p.lockstep_warn_after_s, p.lockstep_policy_latency_s
+        camera_names, width, height, camera_hz = list(p.cameras), p.camera_width, p.camera_height, p.camera_rate_hz
+        tasks, seed, self._enabled, self._start_pose = _csv(p.episode_tasks), p.episode_seed, p.start_enabled, p.start_pose
+        fault_values = {name: getattr(p, name) for name in FAULT_PARAMETERS}
         try:
             self._fault = fault_from_parameters(fault_values)
         except ValueError as exc:
             raise NodeConfigError(str(exc)) from None
         self._fault_values = fault_values
-        state_fault_values = {
-            "fault_joint_states": declare(self, "fault_joint_states", "", "Tests: a failing driver or cable on "
-                                          f"{DRIVER.joint_states}: {', '.join(repr(k) for k in JOINT_STATE_FAULTS)} "
-                                          "(nothing, none published, NaN position, joint left out); settable at run "
-                                          "time.", read_only=False),
-            "fault_joint_states_joint": declare(self, "fault_joint_states_joint", "joint3", "Tests: the joint of a "
-                                                "'nan' or 'missing_joint' fault_joint_states; settable at run time.",
-                                                read_only=False),
-        }
+        state_fault_values = {name: getattr(p, name) for name in STATE_FAULT_PARAMETERS}
         try:
             self._state_fault = state_fault_from_parameters(state_fault_values)
         except ValueError as exc:
             raise NodeConfigError(str(exc)) from None
         self._state_fault_values = state_fault_values
         self._commanded = False  # an enabled arm took a command: the firmware is in CAN command mode
-        expert = declare(self, "expert_policy", False,
-                         "Answer every Observation with the scripted expert's ActionChunk (for demonstrations).")
-        if self._mode not in ("realtime", "lockstep"):
-            raise NodeConfigError(f"timing_mode must be 'realtime' or 'lockstep', got {self._mode!r}")
+        expert = p.expert_policy
         unknown = [s for s in wait_for if s not in STREAMS]
         if unknown:
             raise NodeConfigError(f"lockstep_wait_for: unknown stream(s) {unknown}; known: {', '.join(STREAMS)}")
@@ -266,7 +219,8 @@ class SimBridgeNode(Node):
         self.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, qos.STATUS)
         self.create_service(ResetEpisode, STACK.reset_episode_service, self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
-        self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._diagnostics.publish) if expert else None
+        self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._diagnostics.publish, p.expert_action_space,
+                                       p.expert_horizon, p.expert_period_s) if expert else None
 
         self._requests: queue.Queue[_ResetRequest] = queue.Queue()
         first = _ResetRequest(tasks, seed, self._variant)

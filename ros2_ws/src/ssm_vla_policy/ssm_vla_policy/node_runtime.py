@@ -6,7 +6,7 @@ import argparse
 import math
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from builtin_interfaces.msg import Duration, Time
@@ -17,13 +17,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
-from ssm_vla.config import field_bounds
+from ssm_vla.config import ConfigError, parameters_of
 from ssm_vla.interface import STACK
 from ssm_vla_policy import qos
 
 # What a publish raises once SIGINT/SIGTERM has shut the context down. rclpy exports it nowhere public; this is
 # the name rclpy itself uses (not the private extension module).
 RCLError = rclpy_implementation.RCLError
+T = TypeVar("T")
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -63,7 +64,7 @@ class NodeConfigError(ValueError):
 
 
 def declare(node: Node, name: str, default: Any, description: str, read_only: bool = True,
-            bounds: tuple[float, float] | None = None) -> Any:
+            bounds: tuple[float, float] | None = None, choices: tuple[str, ...] | None = None) -> Any:
     """Declare one parameter with a description and return its value (after overrides).
 
     Read-only unless the caller says otherwise: the nodes read their parameters once, at start-up, and a
@@ -84,20 +85,34 @@ def declare(node: Node, name: str, default: Any, description: str, read_only: bo
         else:
             descriptor.floating_point_range = [FloatingPointRange(from_value=float(low), to_value=float(high))]
         descriptor.additional_constraints = f"in [{low:g}, {high:g}]"
+    if choices is not None:
+        descriptor.additional_constraints = "one of " + ", ".join(map(repr, choices))
     try:
-        return node.declare_parameter(name, default, descriptor).value
+        value = node.declare_parameter(name, default, descriptor).value
     except InvalidParameterValueException as exc:
         limits = f" must be in [{bounds[0]:g}, {bounds[1]:g}]" if bounds is not None else ""
         raise NodeConfigError(f"parameter {name}{limits}: {exc.args[0]}") from None
     except InvalidParameterTypeException as exc:
         raise NodeConfigError(f"parameter {name} takes a {type(default).__name__} (e.g. {default!r}): "
                               f"{exc.args[0]}") from None
+    if choices is not None and value not in choices:
+        raise NodeConfigError(f"parameter {name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
 
 
-def declare_field(node: Node, defaults: Any, name: str, description: str, read_only: bool = True) -> Any:
-    """Declare the parameter that sets field `name` of a config dataclass: its default is that field of the
-    instance `defaults`, its range the field's `bounded` bounds (one place for both)."""
-    return declare(node, name, getattr(defaults, name), description, read_only, field_bounds(type(defaults), name))
+def declare_parameters(node: Node, cls: type[T], where: str = "") -> T:
+    """Declare one parameter per field of the parameters dataclass `cls`, each as its field says (default,
+    description, range, read-only unless `run_time`), and return `cls` built from the values. A value outside
+    the field's choices, or one the dataclass refuses, is a NodeConfigError: one line and exit code 2."""
+    values = {}
+    for info in parameters_of(cls):
+        value = declare(node, info.name, info.default, info.description, read_only=not info.run_time,
+                        bounds=info.bounds, choices=info.choices)
+        values[info.name] = tuple(value) if isinstance(info.default, list) else value
+    try:
+        return cls(**values)
+    except (ConfigError, ValueError) as exc:
+        raise NodeConfigError(f"{where or node.get_name() + ' parameters'}: {exc}") from None
 
 
 def diagnostic_status(

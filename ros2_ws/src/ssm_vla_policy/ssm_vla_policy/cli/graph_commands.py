@@ -48,6 +48,15 @@ def describe_graph(graph: Graph) -> str:
 
 
 def _graph_handler(args: argparse.Namespace) -> CommandResult:
+    if args.params:
+        from ssm_vla.config import parameters_markdown, parameters_of
+
+        from ssm_vla_policy.parameters import installed_node_parameters
+
+        nodes = installed_node_parameters()
+        data = {"ok": True, "nodes": {name: [dataclasses.asdict(info) for info in parameters_of(cls)]
+                                      for name, cls in nodes.items()}}
+        return CommandResult(data, parameters_markdown(nodes))
     graph = build_graph(_options(args))
     return CommandResult({"ok": True, **to_mapping(graph)}, describe_graph(graph))
 
@@ -150,6 +159,9 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     graph = subparsers.add_parser("graph", parents=[common], help="print the node graph a profile starts",
                                   description="Print nodes, parameters and remappings of a graph profile.")
     _add_graph_options(graph)
+    graph.add_argument("--params", action="store_true",
+                       help="instead: every installed node's parameters (default, range, description), as the "
+                            "markdown table docs/PARAMETERS.md holds")
     graph.set_defaults(handler=_graph_handler)
 
     launch = subparsers.add_parser(

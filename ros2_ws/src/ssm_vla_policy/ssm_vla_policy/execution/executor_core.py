@@ -14,11 +14,11 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-from ssm_vla.config import bounded, check_bounds
+from ssm_vla.config import bounded, check_bounds, param
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, RobotDescription, load_description
 from ssm_vla.robot.kinematics import PiperKinematics
 
-from ssm_vla_policy.execution.aggregation import ChunkAggregator
+from ssm_vla_policy.execution.aggregation import AGGREGATION_MODES, ChunkAggregator
 from ssm_vla_policy.execution.chunks import Chunk, ChunkRejected, PlannedChunk, check_timing, plan_chunk
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity, Verdict, assess
 from ssm_vla_policy.execution.safety import (
@@ -61,10 +61,12 @@ class State(enum.Enum):
 
 @dataclass(frozen=True)
 class ExecutorConfig:
-    aggregation: str = "replace"  # replace | temporal_ensemble | first_k
-    first_k: int = bounded(5, 1, 1000)
-    ensemble_decay: float = bounded(0.01, 0.0, 10.0)
-    max_chunk_age_s: float = bounded(1.0, 0.001, 60.0)  # a chunk older than this on arrival is refused
+    aggregation: str = param("replace", "How overlapping chunks combine (execution/aggregation.py).",
+                             choices=AGGREGATION_MODES)
+    first_k: int = bounded(5, 1, 1000, "first_k: rows executed before replanning.")
+    ensemble_decay: float = bounded(0.01, 0.0, 10.0, "temporal_ensemble: weight decay per control period (ACT's m).")
+    max_chunk_age_s: float = bounded(1.0, 0.001, 60.0,
+                                     "Refuse chunks whose observation is older than this on arrival (s).")
     max_chunk_future_s: float = 0.05  # clocks disagree a little; more than this is a bug
     velocity_scale: float = 1.0  # of the firmware/URDF speed limits
     acceleration_scale: float = 1.0

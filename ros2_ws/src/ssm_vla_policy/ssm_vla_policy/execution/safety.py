@@ -39,7 +39,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from ssm_vla.config import ConfigError, bounded, check_bounds, from_mapping
+from ssm_vla.config import ConfigError, bounded, check_bounds, from_mapping, param
 from ssm_vla.interface import ARM_JOINT_NAMES
 from ssm_vla.robot.description import (
     FIRMWARE_MAX_JOINT_ACCELERATION,
@@ -224,10 +224,10 @@ class WorkspaceBox:
     grasps tilted should raise z_min. The box bounds the TCP only: it is not collision checking.
     """
 
-    x: tuple[float, float] = (0.05, 0.55)
-    y: tuple[float, float] = (-0.45, 0.45)
-    z_min: float = 0.02  # table plane + fingertip length (see above)
-    z_max: float = 0.55
+    x: tuple[float, float] = param((0.05, 0.55), "TCP x range (m, base_link): chunks are kept inside it.")
+    y: tuple[float, float] = param((-0.45, 0.45), "TCP y range (m, base_link): chunks are kept inside it.")
+    z_min: float = param(0.02, "Lowest TCP z (m, base_link): the table plane plus the fingertips.")  # see above
+    z_max: float = param(0.55, "Highest TCP z (m, base_link).")
 
     def __post_init__(self) -> None:
         for axis, bounds in (("x", self.x), ("y", self.y), ("z", (self.z_min, self.z_max))):
@@ -332,26 +332,33 @@ class EStop:
 class SafetyConfig:
     """The safety layer's settings; load with `SafetyConfig.from_mapping` (unknown keys are errors)."""
 
-    joint_margin_rad: float = bounded(0.02, 0.0, 0.5)  # kept clear of each URDF joint limit
+    joint_margin_rad: float = bounded(0.02, 0.0, 0.5, "Commands stay this far (rad) inside the joint limits.")
     # How far past a hard limit a measured joint may read and still be moved back in (the power-on rest
     # pose sits on joint2's and joint3's limits; encoders report 0.001 degree steps, contact pushes a little).
-    limit_tolerance_rad: float = bounded(0.01, 0.0, 0.2)
+    limit_tolerance_rad: float = bounded(
+        0.01, 0.0, 0.2, "A joint measured within the margin, or up to this far (rad) past a limit (the power-on rest "
+        "pose), may move back inside; never further out.")
     # Fraction of min(URDF, firmware) speed allowed; the planner plans below it.
-    velocity_scale: float = bounded(1.0, 0.01, 1.0)
+    velocity_scale: float = bounded(1.0, 0.01, 1.0, "Fraction of the firmware/URDF joint speed limits.")
     # At the driver's 200 Hz the firmware's 3 rad/s moves a joint 0.015 rad per command: 0.05 rad
     # leaves room for a slower command rate and still catches any IK branch flip.
-    max_step_rad: float = bounded(0.05, 0.001, 0.5)
+    max_step_rad: float = bounded(0.05, 0.001, 0.5, "Largest joint change (rad) allowed in one 5 ms command.")
     # Tracking lags a command by well under 0.05 rad at full speed; four times that is not lag.
-    max_tracking_error_rad: float = bounded(0.2, 0.01, 1.0)
+    max_tracking_error_rad: float = bounded(
+        0.2, 0.01, 1.0, "Measured arm this far (rad) from its command: moved by something else; hold where it is.")
     workspace: WorkspaceBox = field(default_factory=WorkspaceBox)
     # How far outside the box a command's TCP may pass before the e-stop latches. A chunk's rows must be inside the
     # box itself (it is refused otherwise); a jerk-limited stop begun while the arm descends to a grasp carries the
     # TCP a little past its last row (0.1 mm under z_min in the fault runs), and an e-stop there ended the episode
     # with a stop in one command.
-    workspace_tolerance_m: float = bounded(0.003, 0.0, 0.05)
-    chunk_timeout_s: float = bounded(0.5, 0.01, 60.0)  # action chunks
-    state_timeout_s: float = bounded(0.05, 0.005, 5.0)  # joint states: 10 driver cycles at 200 Hz
-    dry_run: bool = False  # check and publish everything except the joint command itself
+    workspace_tolerance_m: float = bounded(
+        0.003, 0.0, 0.05, "A command's TCP may pass this far (m) outside the workspace (a stop's overshoot) before "
+        "the e-stop latches; a chunk's rows must be inside it.")
+    chunk_timeout_s: float = bounded(0.5, 0.01, 60.0, "Hold when the newest chunk arrived longer ago than this (s).")
+    # joint states: 10 driver cycles at 200 Hz
+    state_timeout_s: float = bounded(0.05, 0.005, 5.0,
+                                     "Send nothing when the newest joint state is older than this (s).")
+    dry_run: bool = param(False, "Compute and publish everything except the joint command.")
 
     def __post_init__(self) -> None:
         check_bounds(self, "safety")

@@ -20,7 +20,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Header, String
 
-from ssm_vla.config import ConfigError, from_mapping
 from ssm_vla.interface import (
     ARM_JOINT_NAMES,
     DRIVER,
@@ -40,8 +39,7 @@ from ssm_vla_policy.node_runtime import (
     WARN,
     DiagnosticsPublisher,
     NodeConfigError,
-    declare,
-    declare_field,
+    declare_parameters,
     diagnostic_status,
     run_node,
     to_seconds,
@@ -49,9 +47,9 @@ from ssm_vla_policy.node_runtime import (
 )
 from ssm_vla_policy.nodes.health import stream_status
 from ssm_vla_policy.observation.assemble import ZERO_K, ZERO_P, CameraProcessor, pose_of
-from ssm_vla_policy.observation.config import IngestConfig
 from ssm_vla_policy.observation.frozen import RepeatedFrames
 from ssm_vla.images import encode_32fc1, encode_rgb8
+from ssm_vla_policy.parameters import CameraIngestParameters
 from ssm_vla_policy.observation.sync import ApproximateTimeSync, MatchedSet
 from ssm_vla_policy.stream_monitor import StreamMonitor
 from ssm_vla_policy.transport import keep_large_buffers_in_heap
@@ -71,40 +69,8 @@ def _image(encoded, header: Header) -> Image:
 class CameraIngestNode(Node):
     def __init__(self) -> None:
         super().__init__("camera_ingest")
-        d = IngestConfig()
-        try:
-            self._config = config = from_mapping(IngestConfig, {
-                "cameras": declare(self, "cameras", list(d.cameras), "Camera names of the camera set to ingest."),
-                "source": declare(self, "source", d.source, "'topics': camera driver image topics; 'opencv': local "
-                                  "devices through cv2.VideoCapture (colour only, no depth)."),
-                "opencv_devices": declare(self, "opencv_devices", list(d.opencv_devices),
-                                          "source=opencv: one device per camera, an index ('0') or a path/URL."),
-                "output_width": declare_field(self, d, "output_width",
-                                              "Observation image width (px); center-crop then resize. 0: keep."),
-                "output_height": declare_field(self, d, "output_height", "Observation image height (px). 0 (with "
-                                               "width 0): keep the camera's size."),
-                "rate_hz": declare_field(self, d, "rate_hz", "At most this many Observations per second."),
-                "slop_s": declare_field(self, d, "slop_s", "Largest |camera stamp - reference| (and rgb-depth "
-                                        "gap) accepted, s."),
-                "state_slop_s": declare_field(
-                    self, d, "state_slop_s", "Largest |joint-state stamp - reference| (s); < 0: slop_s. Lock-step "
-                    "sim: near 0 (wait for the frames' own tick)."),
-                "max_age_s": declare_field(self, d, "max_age_s", "A stream whose newest stamp is older than "
-                                           "this (s) stops the Observations."),
-                "frame_buffer": declare_field(self, d, "frame_buffer",
-                                              "Frames kept per stream while a set waits for its other parts."),
-                "frozen_after_frames": declare_field(
-                    self, d, "frozen_after_frames", "A camera whose colour frames repeat byte for byte this many "
-                    "times in a row is frozen: its frames are dropped until one differs. 0: off (the sim renders a "
-                    "still scene identically; set it for real cameras)."),
-                "publish_viewer_images": declare(self, "publish_viewer_images", d.publish_viewer_images,
-                                                 "Republish the Observation's images on observation/<camera>/... "
-                                                 "(only while someone subscribes)."),
-            }, where="camera_ingest parameters")
-        except (ConfigError, ValueError) as exc:
-            raise NodeConfigError(str(exc)) from None
-        self._instruction = declare(self, "instruction", "", "Instruction in force at start (the instruction topic "
-                                    "and set_instruction service change it).")
+        self._config = config = declare_parameters(self, CameraIngestParameters, "camera_ingest parameters")
+        self._instruction = config.instruction
         self._sync = ApproximateTimeSync(config.cameras, config.slop_s, config.max_age_s, config.rate_hz,
                                          depth=config.has_depth, frame_buffer=config.frame_buffer,
                                          state_slop_s=config.state_slop_s if config.state_slop_s >= 0 else None)

@@ -18,18 +18,17 @@ from std_msgs.msg import Bool, Header
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ssm_vla.config import ConfigError, from_mapping
+from ssm_vla.config import ConfigError
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy import qos
 from ssm_vla_policy.execution.chunks import Chunk, chunk_from_message
 from ssm_vla_policy.execution.control_loop import ControlLoop
-from ssm_vla_policy.execution.executor_core import SLOWEST_COMMAND_PERIOD_S, ExecutorConfig, ExecutorCore, State
+from ssm_vla_policy.execution.executor_core import ExecutorCore, State
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
-from ssm_vla_policy.execution.safety import SafetyConfig
 from ssm_vla_policy.execution.state_input import state_times
-from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
+from ssm_vla_policy.parameters import ExecutorParameters
 from ssm_vla_policy.node_runtime import (
     ERROR,
     OK,
@@ -37,8 +36,7 @@ from ssm_vla_policy.node_runtime import (
     DiagnosticsPublisher,
     NodeConfigError,
     RCLError,
-    declare,
-    declare_field,
+    declare_parameters,
     diagnostic_status,
     run_node,
 )
@@ -50,81 +48,17 @@ SPEED_PERCENT = 100.0  # the driver's MOVE J speed; targets are streamed densely
 class ExecutorNode(Node):
     def __init__(self) -> None:
         super().__init__("executor")
-        defaults, safety_defaults = ExecutorConfig(), SafetyConfig()
-        box = safety_defaults.workspace
+        p = declare_parameters(self, ExecutorParameters, "executor parameters")
         try:
-            safety = from_mapping(SafetyConfig, {
-                "joint_margin_rad": declare_field(self, safety_defaults, "joint_margin_rad",
-                                                  "Commands stay this far (rad) inside the joint limits."),
-                "limit_tolerance_rad": declare_field(
-                    self, safety_defaults, "limit_tolerance_rad",
-                    "A joint measured within the margin, or up to this far (rad) past a limit (the power-on rest "
-                    "pose), may move back inside; never further out."),
-                "velocity_scale": declare_field(self, safety_defaults, "velocity_scale",
-                                                "Fraction of the firmware/URDF joint speed limits."),
-                "max_step_rad": declare_field(self, safety_defaults, "max_step_rad",
-                                              "Largest joint change (rad) allowed in one 5 ms command."),
-                "max_tracking_error_rad": declare_field(
-                    self, safety_defaults, "max_tracking_error_rad",
-                    "Measured arm this far (rad) from its command: moved by something else; hold where it is."),
-                "workspace": {"x": tuple(declare(self, "workspace_x", list(box.x), "TCP x range (m, base_link).")),
-                              "y": tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link).")),
-                              "z_min": declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m): the table."),
-                              "z_max": declare(self, "workspace_z_max", box.z_max, "Highest TCP z (m).")},
-                "workspace_tolerance_m": declare_field(
-                    self, safety_defaults, "workspace_tolerance_m",
-                    "A command's TCP may pass this far (m) outside the workspace (a stop's overshoot) before the "
-                    "e-stop latches; a chunk's rows must be inside it."),
-                "chunk_timeout_s": declare_field(self, safety_defaults, "chunk_timeout_s",
-                                                 "Hold when the newest chunk arrived longer ago than this (s)."),
-                "state_timeout_s": declare_field(self, safety_defaults, "state_timeout_s",
-                                                 "Send nothing when the newest joint state is older than this (s)."),
-                "dry_run": declare(self, "dry_run", safety_defaults.dry_run,
-                                   "Compute and publish everything except the joint command."),
-            }, where="executor parameters")
-            command_rate_hz = declare(self, "command_rate_hz", 1.0 / CONTROL_PERIOD_S,
-                                      "Joint commands per second (timer trigger): the driver's 200 Hz, or what a "
-                                      "slower driver takes (AgileX's at INFO log level passes ~110 Hz).",
-                                      bounds=(1.0 / SLOWEST_COMMAND_PERIOD_S, 1000.0))
-            config = ExecutorConfig(
-                command_period_s=1.0 / command_rate_hz,
-                aggregation=declare(self, "aggregation", defaults.aggregation,
-                                    "Chunk aggregation: replace, temporal_ensemble or first_k."),
-                first_k=declare_field(self, defaults, "first_k", "first_k: rows executed before replanning."),
-                ensemble_decay=declare_field(self, defaults, "ensemble_decay",
-                                             "temporal_ensemble: weight decay per control period (ACT's m)."),
-                max_chunk_age_s=declare_field(self, defaults, "max_chunk_age_s",
-                                              "Refuse chunks whose observation is older than this on arrival (s)."),
-                velocity_scale=safety.velocity_scale,
-                safety=safety,
-            )
-            self._core = ExecutorCore(config)
+            self._core = ExecutorCore(p.executor_config())
         except (ConfigError, ValueError) as exc:
             raise NodeConfigError(str(exc)) from None
-        self._trigger = declare(self, "cycle_trigger", "joint_state",
-                                "What runs a control cycle: 'joint_state' (each driver state, 200 Hz; needed for "
-                                "lock-step sim) or 'timer' (a 200 Hz control thread on absolute deadlines).")
-        priority = declare(self, "realtime_priority", 0,
-                           "timer trigger: SCHED_FIFO priority of the control thread (1..99; 0: normal). Needs "
-                           "CAP_SYS_NICE or an rtprio limit; refused, the thread runs at normal priority.",
-                           bounds=(0, 99))
-        if self._trigger not in ("joint_state", "timer"):
-            raise NodeConfigError(f"cycle_trigger must be 'joint_state' or 'timer', got {self._trigger!r}")
-        if self._trigger == "joint_state" and abs(command_rate_hz * CONTROL_PERIOD_S - 1.0) > 1e-9:
-            raise NodeConfigError(f"command_rate_hz {command_rate_hz:g} needs cycle_trigger timer: with joint_state "
-                                  f"every driver state ({1.0 / CONTROL_PERIOD_S:g} Hz) runs a cycle")
-        self._chunk_delay_s = declare(
-            self, "lockstep_chunk_delay_s", -1.0,
-            "Lock-step sim only (cycle_trigger joint_state): a chunk takes effect at the first cycle at least this "
-            "long after its stamp (the policy's sim latency + one tick), whichever callback ran first; < 0: at once.")
-        if self._chunk_delay_s >= 0 and self._trigger != "joint_state":
-            raise NodeConfigError("lockstep_chunk_delay_s needs cycle_trigger joint_state (cycles on sim ticks)")
+        self._trigger, priority, self._chunk_delay_s = p.cycle_trigger, p.realtime_priority, p.lockstep_chunk_delay_s
+        config = self._core.config
         self._pending_chunks: list[tuple[ActionChunk, Chunk]] = []
         self._last_state_stamp: tuple[int, int] | None = None  # (sec, nanosec) of the newest joint state
         self._last_command: JointState | None = None
-        self._auto_enable = declare(self, "auto_enable", False,
-                                    "Enable the driver once, when its joint states arrive and it listens on "
-                                    f"{DRIVER.enable} (sim; on a real arm, enable it by hand).")
+        self._auto_enable = p.auto_enable
         self._command_pub = self.create_publisher(JointState, DRIVER.joint_command, qos.COMMANDS)
         # Latched (transient local): the one enable is sent when the driver listens, and a tool that joins
         # later (a recorder, a test) still learns that it was; the driver's volatile subscription is compatible.

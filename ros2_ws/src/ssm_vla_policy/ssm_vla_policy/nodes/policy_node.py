@@ -37,7 +37,7 @@ from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, LatentPlan, Observation
 from ssm_vla_msgs.srv import SetInstruction
 from ssm_vla_policy import qos
 from ssm_vla_policy.chunk_messages import chunk_message
-from ssm_vla_policy.execution.safety import WorkspaceBox
+from ssm_vla_policy.parameters import PolicyParameters
 from ssm_vla_policy.inference.observations import ObservationError, frame_from_observation, stamp_ns
 from ssm_vla_policy.inference.schedule import LatencyWindow, NewestSlot, ReplanSchedule
 from ssm_vla_policy.inference.workspace import keep_in_workspace
@@ -47,17 +47,15 @@ from ssm_vla_policy.node_runtime import (
     WARN,
     DiagnosticsPublisher,
     NodeConfigError,
-    declare,
+    declare_parameters,
     diagnostic_status,
     run_node,
     to_seconds,
 )
 from ssm_vla_policy.nodes.health import stream_status
-from ssm_vla_policy.observation.config import IngestConfig
 from ssm_vla_policy.stream_monitor import StreamMonitor
 
 DESCRIPTION = "SSM-VLA policy: observations in, action chunks, latent plans and VisualCoT frames out."
-INGEST_DEFAULTS = IngestConfig()
 
 
 @dataclass
@@ -88,55 +86,20 @@ def _device(text: str) -> str:
 class PolicyNode(Node):
     def __init__(self) -> None:
         super().__init__("policy")
-        self._checkpoint = declare(self, "checkpoint", "", "SSM-VLA run or checkpoint directory, or the name of a "
-                                   "bundled policy (models/pretrained); empty: no model, no actions.")
-        self._device = declare(self, "device", "cpu", "Torch device for inference: cpu, cuda or cuda:N.")
-        replan_every = declare(self, "replan_every", 0, "Observations (control steps) between inferences; 0: half "
-                               "the checkpoint's chunk horizon.", bounds=(0, 1000))
-        self._publish_visual_cot = declare(self, "publish_visual_cot", False,
-                                           "Also publish VisualCoT's predicted next frame (rgb8 and 32FC1).")
-        threads = declare(self, "threads", 0, "Torch CPU threads for inference; 0: torch's default.",
-                         bounds=(0, 1024))
-        compile_head = declare(self, "compile", False, "Run the flow head under torch.compile (slow first call).")
-        expected_size = declare(self, "camera_size", INGEST_DEFAULTS.output_width,
-                                "Side of the square frames camera_ingest publishes (px); the checkpoint must have "
-                                "been trained on it. 0: not checked.", bounds=(0, 4096))
-        observation_period = declare(self, "observation_period_s", 1.0 / INGEST_DEFAULTS.rate_hz,
-                                     "Seconds between Observations (camera_ingest's rate); the checkpoint's history "
-                                     "and chunk rows must be this far apart. 0: not checked.", bounds=(0.0, 10.0))
-        self._flow_noise = declare(self, "flow_noise", "zero",
-                                   "Start of the flow head's Euler integration: 'zero' (deterministic; chosen on "
-                                   "variant B, docs/EVALUATION.md) or 'sampled' (Gaussian, seeded by the sim episode "
-                                   "and time).")
-        self._latency_s = declare(self, "lockstep_latency_s", 0.0,
-                                  "Lock-step sim only: sim seconds an inference takes; a chunk is published once the "
-                                  "clock reaches its observation's stamp plus this. 0: as soon as it is ready.",
-                                  bounds=(0.0, 10.0))
-        self._instruction = declare(self, "instruction", "", "Instruction to start with; the service and topic "
-                                    "replace it. Empty: the observations' own instruction.")
-        self._from_episode = declare(self, "instruction_from_episode", False,
-                                     "Sim evaluation: take each subtask's instruction from episode_status as the "
-                                     "bridge switches subtasks (the same sim tick on every run); the instruction "
-                                     "topic and service are then ignored.")
-        status_period = declare(self, "status_period_s", 1.0, "Seconds between periodic PolicyStatus messages.",
-                        bounds=(0.01, 3600.0))
-        self._max_observation_age_s = declare(
-            self, "max_observation_age_s", 0.5, "Observations older than this (s) count as stale in diagnostics.",
-            bounds=(0.001, 60.0))
-        box = WorkspaceBox()  # the executor's defaults: give both nodes the same values when changing them
+        p = declare_parameters(self, PolicyParameters, "policy parameters")
+        self._checkpoint, self._device, replan_every = p.checkpoint, p.device, p.replan_every
+        self._publish_visual_cot, threads, compile_head = p.publish_visual_cot, p.threads, p.compile
+        expected_size, observation_period = p.camera_size, p.observation_period_s
+        self._flow_noise, self._latency_s, self._instruction = p.flow_noise, p.lockstep_latency_s, p.instruction
+        self._from_episode, status_period = p.instruction_from_episode, p.status_period_s
+        self._max_observation_age_s = p.max_observation_age_s
         try:
-            self._workspace = WorkspaceBox(
-                x=tuple(declare(self, "workspace_x", list(box.x), "TCP x range (m, base_link) chunks are kept in.")),
-                y=tuple(declare(self, "workspace_y", list(box.y), "TCP y range (m, base_link) chunks are kept in.")),
-                z_min=declare(self, "workspace_z_min", box.z_min, "Lowest TCP z (m) chunks are kept above."),
-                z_max=declare(self, "workspace_z_max", box.z_max, "Highest TCP z (m) chunks are kept below."))
+            self._workspace = p.workspace()
         except ConfigError as exc:
             raise NodeConfigError(str(exc)) from None
         self._kinematics = PiperKinematics()
         self._rows_moved_into_workspace = 0
         self._device = _device(self._device)
-        if self._flow_noise not in ("sampled", "zero"):
-            raise NodeConfigError(f"flow_noise must be 'sampled' or 'zero', got {self._flow_noise!r}")
 
         self._lock = threading.Lock()
         self._epoch = 0

@@ -25,35 +25,24 @@ from ssm_vla.data.episode_metadata import (
     EpisodeMetadata,
     MetadataError,
 )
-from ssm_vla.interface import CAMERA_NAMES, DRIVER, STACK, camera_topic
+from ssm_vla.interface import CAMERA_NAMES, STACK, camera_topic
 from ssm_vla_msgs.msg import Observation
 from ssm_vla_msgs.srv import StartRecording, StopRecording
 
+from ssm_vla_policy.parameters import RecorderParameters
+from ssm_vla_policy.recorded_topics import CAMERA_TOPICS, KNOWN_TYPES
 from ssm_vla_policy.node_runtime import (
     ERROR,
     OK,
     DiagnosticsPublisher,
     NodeConfigError,
-    declare,
+    declare_parameters,
     diagnostic_status,
     run_node,
 )
 
 DESCRIPTION = "Episode recorder: one rosbag2 bag (mcap) per episode, started and stopped by service."
 
-# The stack's recorded set: what a demonstration needs to be replayed and trained on.
-STACK_TOPICS = {
-    STACK.observation: "ssm_vla_msgs/msg/Observation",
-    DRIVER.joint_states: "sensor_msgs/msg/JointState",
-    DRIVER.joint_command: "sensor_msgs/msg/JointState",
-    STACK.action_chunk: "ssm_vla_msgs/msg/ActionChunk",
-    STACK.episode_status: "ssm_vla_msgs/msg/EpisodeStatus",
-    STACK.instruction: "std_msgs/msg/String",
-    STACK.diagnostics: "diagnostic_msgs/msg/DiagnosticArray",
-}
-CAMERA_TOPICS = {camera_topic(c, s): ("sensor_msgs/msg/Image" if s in ("rgb", "depth") else "sensor_msgs/msg/CameraInfo")
-                 for c in CAMERA_NAMES for s in ("rgb", "depth", "rgb_info", "depth_info")}
-KNOWN_TYPES = {**STACK_TOPICS, **CAMERA_TOPICS}
 OUTCOMES = {StopRecording.Request.OUTCOME_UNKNOWN: None, StopRecording.Request.OUTCOME_SUCCESS: True,
             StopRecording.Request.OUTCOME_FAILURE: False}
 
@@ -86,22 +75,10 @@ def slug(text: str) -> str:
 class RecorderNode(Node):
     def __init__(self) -> None:
         super().__init__("recorder")
-        self._output_dir = Path(declare(self, "output_dir", "bags", "Directory the episode bags are written to."))
-        topics = declare(self, "topics", list(STACK_TOPICS),
-                         "Topics to record: a name from the stack's set, or 'name=package/msg/Type' for any other.")
-        record_cameras = declare(self, "record_cameras", False,
-                                 "Also record each camera's raw colour, depth and camera_info topics (large).")
-        self._compression = declare(self, "compression", "none",
-                                    "mcap chunk compression: 'none' or 'zstd' (smaller bags, more CPU).")
-        self._flush_period_s = declare(self, "flush_period_s", 1.0,
-                                       "Seconds between flushes to disk: at most this much is lost on a SIGKILL.",
-                                       bounds=(0.01, 3600.0))
-        depth = declare(self, "queue_depth", 1000, "Subscription queue depth of the non-camera topics.",
-                        bounds=(1, 1_000_000))
-        camera_depth = declare(self, "camera_queue_depth", 30, "Subscription queue depth of the camera topics.",
-                               bounds=(1, 10_000))
-        if self._compression not in ("none", "zstd"):
-            raise NodeConfigError(f"compression must be 'none' or 'zstd', got {self._compression!r}")
+        p = declare_parameters(self, RecorderParameters)
+        self._output_dir, topics, record_cameras = Path(p.output_dir), p.topics, p.record_cameras
+        self._compression, self._flush_period_s = p.compression, p.flush_period_s
+        depth, camera_depth = p.queue_depth, p.camera_queue_depth
         if self._flush_period_s <= 0:
             raise NodeConfigError(f"flush_period_s must be positive, got {self._flush_period_s}")
         wanted = {}

@@ -17,7 +17,16 @@ from tf2_msgs.msg import TFMessage
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from ssm_vla.robot.transforms import FrameTransform, RobotTransforms
 from ssm_vla_policy import qos
-from ssm_vla_policy.node_runtime import OK, WARN, DiagnosticsPublisher, declare, diagnostic_status, run_node, to_seconds
+from ssm_vla_policy.node_runtime import (
+    OK,
+    WARN,
+    DiagnosticsPublisher,
+    declare_parameters,
+    diagnostic_status,
+    run_node,
+    to_seconds,
+)
+from ssm_vla_policy.parameters import RobotStateParameters
 from ssm_vla_policy.stream_monitor import StreamMonitor
 
 DESCRIPTION = "Piper robot model: robot_description, /tf_static and /tf from the one URDF and the joint states."
@@ -39,10 +48,8 @@ def transform_message(transform: FrameTransform, stamp, prefix: str = "") -> Tra
 class RobotStateNode(Node):
     def __init__(self) -> None:
         super().__init__("robot_state")
-        self._period_s = 1.0 / declare(self, "publish_rate_hz", 50.0,
-                                       "Most /tf messages per second (the driver's joint states come at 200 Hz).",
-                                       bounds=(1.0, 1000.0))
-        self._prefix = declare(self, "frame_prefix", "", "Prefix of every frame name, as robot_state_publisher's.")
+        p = declare_parameters(self, RobotStateParameters)
+        self._period_s, self._prefix = 1.0 / p.publish_rate_hz, p.frame_prefix
         self._transforms = RobotTransforms()
         self._last_stamp_s: float | None = None
         self._refused = 0
