@@ -42,6 +42,8 @@ AT_ARM_STEPS = 4  # how near (in full-speed steps) a jump must land to the measu
 STILL_RAD = 1e-4  # a command within this of the previous one (every joint, rad; gripper m) is holding
 
 
+COMMAND_STREAM_FILE = "command_stream.npz"  # what the monitor saw, for a look at a violation afterwards
+
 @dataclass(frozen=True)
 class LimitViolation:
     time_s: float  # wall time the command arrived (the monitor's clock)

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from ssm_vla_policy.execution.safety import STATE_TIMEOUT
-from ssm_vla_policy.faults.command_monitor import CommandMonitor
+from ssm_vla_policy.faults.command_monitor import COMMAND_STREAM_FILE, CommandMonitor
 from ssm_vla_policy.faults.scenarios import STATE_FAULTS, Scenario
 from ssm_vla_policy.graph import Graph, GraphOptions, build_graph
 
@@ -37,7 +37,6 @@ WALL_LIMIT_S = 150.0  # per scenario, start-up included
 RESET_SETTLE_S = 0.3
 FROZEN_AFTER_FRAMES = 5  # 0.5 s of identical frames at 10 Hz
 DIAGNOSTICS_WAIT_S = 1.5
-COMMAND_STREAM_FILE = "command_stream.npz"  # what the monitor saw, for a look at a violation afterwards
 MOVING_WAIT_S = 2.0  # sim s a fault waits past its time for the arm to move
 SEED = 300_000  # a tuning seed on variant A's layout family; the faults do not depend on it
 EXECUTOR_CHUNKS = "executor: chunks"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ssm_vla_policy.faults.command_monitor import CommandMonitor
+from ssm_vla_policy.faults.command_monitor import COMMAND_STREAM_FILE, CommandMonitor
 from ssm_vla_policy.faults.scenarios import SCENARIOS, Scenario
 
 SOAK_TASKS = ("lift_blue_block", "push_red_block_left", "push_red_block_right", "put_ball_in_box", "stack_blocks",
@@ -226,6 +226,9 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
         "resources": resources.summary(),
     }
     run_dir.mkdir(parents=True, exist_ok=True)
+    if analysis.violations:  # the whole stream, to look at what led up to each (tens of MB for 30 minutes)
+        monitor.save(run_dir / COMMAND_STREAM_FILE)
+        report["command_stream"] = str(run_dir / COMMAND_STREAM_FILE)
     report["plot"] = str(resources.plot(run_dir / "soak_resources.png"))
     (run_dir / "soak.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
     return report
