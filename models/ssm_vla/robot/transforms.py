@@ -50,12 +50,12 @@ class RobotTransforms:
         missing = [link for link, fid in self._frame_ids.items() if fid >= self._model.nframes]
         if missing:
             raise ValueError(f"robot description: Pinocchio has no frame for link(s) {', '.join(sorted(missing))}")
-        moving = [j.name for j in self._joints if j.kind != "fixed"]
-        unknown = [name for name in moving if name not in (*ARM_JOINT_NAMES, *FINGER_JOINTS)]
+        self._moving = tuple(j for j in self._joints if j.kind != "fixed")
+        unknown = [j.name for j in self._moving if j.name not in (*ARM_JOINT_NAMES, *FINGER_JOINTS)]
         if unknown:
             raise ValueError(f"robot description: moving joint(s) {', '.join(unknown)} are not arm or finger "
                              "joints; their positions are not measured")
-        self._q_index = {name: self._model.joints[self._model.getJointId(name)].idx_q for name in moving}
+        self._q_index = {j.name: self._model.joints[self._model.getJointId(j.name)].idx_q for j in self._moving}
         self._static = self._relative(np.zeros(self._model.nq), [j for j in self._joints if j.kind == "fixed"])
 
     @property
@@ -77,9 +77,9 @@ class RobotTransforms:
         q = np.zeros(self._model.nq)
         for name, index in self._q_index.items():
             q[index] = values[name]
-        return self._relative(q, [j for j in self._joints if j.kind != "fixed"])
+        return self._relative(q, self._moving)
 
-    def _relative(self, q: np.ndarray, joints: list[_UrdfJoint]) -> list[FrameTransform]:
+    def _relative(self, q: np.ndarray, joints) -> list[FrameTransform]:
         pin.framesForwardKinematics(self._model, self._data, q)
         out = []
         for joint in joints:

@@ -40,9 +40,8 @@ from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S, MotionLimits
 DRIVER_RESOLUTION = np.array([np.deg2rad(0.001)] * 6 + [1e-6])  # rad per arm joint, m of gripper opening
 AT_ARM_STEPS = 4  # how near (in full-speed steps) a jump must land to the measured arm to count as a hold there
 STILL_RAD = 1e-4  # a command within this of the previous one (every joint, rad; gripper m) is holding
-
-
 COMMAND_STREAM_FILE = "command_stream.npz"  # what the monitor saw, for a look at a violation afterwards
+
 
 @dataclass(frozen=True)
 class LimitViolation:
