@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla_msgs.msg import ActionChunk
-from ssm_vla_policy.chunk_messages import chunk_message
+from ssm_vla_ros.chunk_messages import chunk_message
 
 PERIOD_S, HORIZON = 0.1, 10
 

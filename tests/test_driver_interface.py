@@ -7,20 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from piper_sim_bridge.driver_interface import (
-    FirmwareFault,
-    JointStateFault,
-    arm_status_fields,
-    CommandRejected,
-    command_layout_problem,
-    faulted_joint_state,
-    joint_state_fields,
-    parse_joint_command,
-)
+from piper_sim_bridge.driver_interface import FirmwareFault, JointStateFault, arm_status_fields, faulted_joint_state, joint_state_fields
 from piper_sim_bridge.sim_bridge_node import fault_from_parameters
-from piper_sim_bridge.world import JointTarget, RobotState
+from piper_sim_bridge.world import RobotState
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, load_description
+from ssm_vla_ros.driver_commands import CommandRejected, JointTarget, command_layout_problem, parse_joint_command
 
 DESCRIPTION = load_description()
 PREVIOUS = JointTarget(np.array(HOME_ARM_POSITIONS), 0.02, 0.5, 5.0)
@@ -180,3 +172,21 @@ def test_a_missing_joint_fault_leaves_the_joint_out_of_every_field():
 def test_a_bad_joint_state_fault_is_refused_naming_what_is_allowed(kind, joint):
     with pytest.raises(ValueError, match="drop" if kind == "stall" else "joint1"):
         JointStateFault(kind, joint)
+
+
+def test_what_the_executor_writes_the_driver_reads_back_as_the_same_target():
+    from ssm_vla_ros.driver_commands import joint_command_fields
+
+    command = [0.1, 1.2, -0.9, 0.05, 0.6, -0.3, 0.042]
+    names, position, velocity = joint_command_fields(command)
+    target = parse_joint_command(names, position, velocity, [], DESCRIPTION, PREVIOUS)
+    assert command_layout_problem(names) is None
+    assert np.allclose(target.arm, command[:6]) and target.gripper == pytest.approx(command[6])
+    assert target.speed_fraction == 1.0 and target.gripper_force == PREVIOUS.gripper_force
+
+
+def test_a_joint_command_of_the_wrong_length_is_not_encoded():
+    from ssm_vla_ros.driver_commands import joint_command_fields
+
+    with pytest.raises(ValueError, match="7 values"):
+        joint_command_fields([0.0] * 6)

@@ -12,7 +12,7 @@ from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.ament import find_executable
-from ssm_vla_policy.chunk_messages import chunk_message
+from ssm_vla_ros.chunk_messages import chunk_message
 from std_msgs.msg import Header
 
 pytestmark = pytest.mark.ros

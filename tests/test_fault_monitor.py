@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ssm_vla_policy.execution.trajectory import MotionLimits, StreamingTrajectory
-from ssm_vla_policy.faults.command_monitor import CommandMonitor
+from ssm_vla_policy.faults.command_monitor import CommandMonitor, unseen_commands
 from ssm_vla_policy.faults.scenarios import FAULT_KINDS, SCENARIOS, Scenario, scenario
 
 DT = 0.005
@@ -92,6 +92,35 @@ def test_commands_the_monitor_never_received_are_not_read_as_one_long_step():
     untold = CommandMonitor.for_piper()
     _feed(untold, kept)
     assert untold.analyse().violations  # the same stream, the loss unknown: a step three times as long
+
+
+@pytest.mark.parametrize(("sequence", "last", "expected"), [
+    (8, 7, (0, 0)),  # the next one
+    (10, 7, (2, 0)),  # two lost in between
+    (1, 900, (0, 0)),  # a new executor process, seen from its first command
+    (380, 900, (0, 379)),  # a new process whose first 379 went out before this subscription matched it
+    (5, 0, (0, 4)),  # the first command of the run, seen late
+    (0, 12, (0, 0)),  # the middleware gives no numbers
+])
+def test_the_publisher_s_numbers_tell_lost_commands_from_a_new_executor_seen_late(sequence, last, expected):
+    assert unseen_commands(sequence, last) == expected
+
+
+def test_a_new_executor_seen_late_is_not_judged_against_the_old_one_s_last_command():
+    # the old executor stopped at START; the new one is first seen 2 s later, moving, far from there and from
+    # every measurement (the arm is grasping: the gripper's opening differs)
+    moving = [START + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.15 + 0.01 * i, -0.02]) for i in range(6)]
+    for unseen, judged in ((379, False), (0, True)):
+        monitor = CommandMonitor.for_piper()
+        _feed(monitor, [START.copy()] * 5)
+        for i, q in enumerate(moving):
+            monitor.add(2.0 + i * DT, q, unseen_at_start=unseen if i == 0 else 0)
+        analysis = monitor.analyse()
+        kinds = [v.kind for v in analysis.violations]
+        if judged:
+            assert kinds == ["jump_after_gap"]
+        else:
+            assert kinds == [] and analysis.commands_unseen_at_start == 379 and analysis.late_starts == 1
 
 
 def test_a_command_after_a_gap_must_continue_from_where_the_stream_stopped():

@@ -150,7 +150,7 @@ def test_a_joint_a_little_past_its_limit_is_still_a_measurement():
 
 
 def test_a_chunk_message_is_read_field_by_field():
-    from ssm_vla_policy.execution.chunks import chunk_from_message
+    from ssm_vla_ros.chunk_messages import chunk_from_message
 
     chunk = chunk_from_message(valid_chunk())
     assert (chunk.stamp_s, chunk.horizon, chunk.action_dim, chunk.period_s) == (100.0, 10, 7, pytest.approx(0.1))

@@ -11,11 +11,9 @@ from pathlib import Path
 import pytest
 
 WORKSPACE = Path(__file__).resolve().parents[1] / "ros2_ws" / "src"
-PYTHON_PACKAGES = ("ssm_vla_policy", "piper_sim_bridge")
+PYTHON_PACKAGES = ("ssm_vla_ros", "ssm_vla_policy", "piper_sim_bridge")
 DEPEND_TAGS = ("depend", "exec_depend", "build_depend")
-# Imported only inside the commands that need the simulator, which say in one line that it is missing
-# (tests/test_without_the_simulator.py): the robot package must not depend on the sim, which sits above it.
-OPTIONAL = {"ssm_vla_policy": {"piper_sim_bridge"}}
+OPTIONAL: dict[str, set[str]] = {}  # imported, yet rightly not a dependency
 
 
 def ros_packages() -> set[str]:
@@ -46,3 +44,21 @@ def test_every_imported_ros_package_is_a_dependency_in_package_xml(package):
     imported = imported_top_level(WORKSPACE / package / package) | imported_top_level(WORKSPACE / package / "launch")
     missing = sorted((imported & ros_packages()) - listed - {package} - OPTIONAL.get(package, set()))
     assert missing == [], f"{package}/package.xml does not list {missing}"
+
+
+# Who may import whom: the shared runtime sits below both, and the simulator's node never reaches into the robot
+# stack (which must install and run without it).
+LAYERS = {"ssm_vla_ros": {"ssm_vla_policy", "piper_sim_bridge"}, "piper_sim_bridge": {"ssm_vla_policy"}}
+
+
+@pytest.mark.parametrize("package", sorted(LAYERS))
+def test_a_package_imports_nothing_from_the_packages_above_it(package):
+    above = imported_top_level(WORKSPACE / package / package) & LAYERS[package]
+    assert above == set(), f"{package} imports {sorted(above)}, which sit above it"
+
+
+@pytest.mark.parametrize("package", sorted(LAYERS))
+def test_a_package_does_not_list_the_packages_above_it_as_dependencies(package):
+    manifest = ET.parse(WORKSPACE / package / "package.xml").getroot()
+    listed = {e.text.strip() for tag in DEPEND_TAGS for e in manifest.iter(tag)}
+    assert listed & LAYERS[package] == set()

@@ -15,7 +15,7 @@ from ssm_vla.interface import DRIVER_JOINT_NAMES, STACK
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla_msgs.msg import ActionChunk, CameraFrame, LatentPlan, Observation, PolicyStatus
 from ssm_vla_policy.ament import find_executable
-from ssm_vla_policy.node_runtime import to_time
+from ssm_vla_ros.node_runtime import to_time
 from std_msgs.msg import String
 from std_srvs.srv import SetBool
 from vla_helpers import small_lam, small_vla, synthetic_dataset

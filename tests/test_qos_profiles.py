@@ -6,7 +6,7 @@ import ast
 from pathlib import Path
 
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-from ssm_vla_policy import qos
+from ssm_vla_ros import qos
 
 SOURCES = Path(__file__).resolve().parents[1] / "ros2_ws" / "src"
 QOS_POSITION = {"create_publisher": 2, "create_subscription": 3}  # (type, topic, [callback,] qos)

@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK
 from ssm_vla.robot.description import CAMERA_OPTICAL_FRAMES, load_description
 from ssm_vla.robot.transforms import RobotTransforms
-from ssm_vla_policy import qos
+from ssm_vla_ros import qos
 from ssm_vla_policy.ament import find_executable
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage

@@ -7,7 +7,7 @@ from builtin_interfaces.msg import Time
 
 from piper_sim_bridge.ros_conversions import pose_message
 from piper_sim_bridge.world import pose_from_pybullet
-from ssm_vla_policy.node_runtime import to_seconds, to_time
+from ssm_vla_ros.node_runtime import to_seconds, to_time
 
 
 def test_a_pose_message_carries_the_same_transform():

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from piper_sim_bridge.episodes import EpisodeRun, plan_episode
+from piper_sim_bridge.episodes import EpisodeRun
+from ssm_vla.tasks.planning import plan_episode
 from piper_sim_bridge.scripted import ScriptedRunner
-from piper_sim_bridge.task_suite import load_suite
+from ssm_vla.tasks.suite import load_suite
 from piper_sim_bridge.world import JointTarget
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import JointState
 
-from bridge_helpers import Watch, stamp_of, start_bridge
+from bridge_helpers import BRIDGE, Watch, stamp_of, start_bridge
 from ros_helpers import spin_until, wait_for_node
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 
@@ -271,3 +271,38 @@ def test_an_injected_firmware_fault_shows_on_arm_status_and_clears(realtime):
     assert not refused[0].successful and "fault_angle_limit_joints" in refused[0].reason
     assert all(r.successful for r in set_faults(fault_arm_status=0, fault_communication_joints=""))
     assert spin_until(node, lambda: statuses[-1].arm_status == 0 and not statuses[-1].communication_status_joint_4, 10)
+
+
+def _sim_statuses(node, count: int, topic: str = "sim_status", timeout_s: float = 15.0) -> list:
+    from ssm_vla_msgs.msg import SimStatus
+
+    got: list[SimStatus] = []
+    node.create_subscription(SimStatus, topic, got.append, 10)
+    assert spin_until(node, lambda: len(got) >= count, timeout_s), f"{len(got)} SimStatus messages on {topic}"
+    return got
+
+
+def test_the_bridge_reports_its_real_time_factor_on_a_typed_topic(realtime):
+    from ssm_vla_msgs.msg import SimStatus
+
+    statuses = _sim_statuses(realtime.node, 3)
+    last = statuses[-1]
+    assert last.timing_mode == "realtime" and last.expert_state == SimStatus.EXPERT_OFF
+    assert 0.2 < last.real_time_factor < 2.0  # stepping on the wall clock, whatever the machine's load
+    assert statuses[-1].sim_time_s > statuses[0].sim_time_s
+
+
+def test_the_scripted_expert_s_state_is_on_the_typed_status_for_its_episode(processes, ros_node):
+    from ssm_vla_msgs.msg import EpisodeStatus, SimStatus
+
+    # in a namespace of its own: the module's bridge publishes on the same topics
+    processes.start([BRIDGE, "--ros-args", "-r", "__node:=bridge_with_expert", "-r", "__ns:=/with_expert",
+                     "-p", "timing_mode:=realtime", "-p", "expert_policy:=true"])
+    episodes: list[EpisodeStatus] = []
+    ros_node.create_subscription(EpisodeStatus, "/with_expert/episode_status", episodes.append, 10)
+    assert spin_until(ros_node, lambda: episodes, 60)
+    status = _sim_statuses(ros_node, 1, "/with_expert/sim_status")[-1]
+    assert status.expert_state == SimStatus.EXPERT_RUNNING, status
+    assert status.expert_episode_id == episodes[-1].episode_id
+    # no camera ingest here: no observation has come, so no chunk, and no subtask begun
+    assert (status.expert_subtask, status.expert_chunks, status.expert_message) == (0, 0, "")

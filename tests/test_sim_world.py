@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from piper_sim_bridge.scene import build_scene
-from piper_sim_bridge.task_suite import load_suite
+from ssm_vla.tasks.suite import load_suite
 from piper_sim_bridge.world import CameraConfig, JointTarget, PiperWorld, p
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 

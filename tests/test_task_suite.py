@@ -8,8 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from piper_sim_bridge.episodes import EpisodeRun, plan_episode
-from piper_sim_bridge.task_suite import load_suite
+from piper_sim_bridge.episodes import EpisodeRun
+from ssm_vla.tasks.planning import plan_episode
+from ssm_vla.tasks.suite import load_suite
 from piper_sim_bridge.world import PiperWorld
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 

@@ -56,6 +56,7 @@ class StackTopics:
     policy_status: str = "policy_status"  # ssm_vla_msgs/PolicyStatus
     instruction: str = "instruction"  # std_msgs/String
     episode_status: str = "episode_status"  # ssm_vla_msgs/EpisodeStatus
+    sim_status: str = "sim_status"  # ssm_vla_msgs/SimStatus: the simulator's real-time factor and scripted expert
     diagnostics: str = "/diagnostics"  # diagnostic_msgs/DiagnosticArray (absolute, as ROS tools expect)
     # The robot model, as robot_state_publisher publishes it: std_msgs/String (URDF, latched), and the frame tree
     # as tf2_msgs/TFMessage (absolute, as tf2 listeners expect)

@@ -16,8 +16,9 @@
   <exec_depend>ssm_vla_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>piper_msgs</exec_depend>
-  <!-- Shares the node runtime (parameters, diagnostics, clean exit) with the policy package. -->
-  <exec_depend>ssm_vla_policy</exec_depend>
+  <!-- The node runtime, QoS profiles, chunk messages and the driver's command encoding it shares with the
+       robot stack; never the robot stack itself, which must install and run without the simulator. -->
+  <exec_depend>ssm_vla_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- Installed with pip, pinned in constraints.txt (no rosdep key, or rosdep's would duplicate the

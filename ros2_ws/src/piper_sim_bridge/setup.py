@@ -6,7 +6,6 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={PACKAGE: ["data/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -22,5 +21,7 @@ setup(
         "console_scripts": ["sim_bridge = piper_sim_bridge.sim_bridge_node:main"],
         # its nodes' parameters, for `ssm-vla graph --params` (which cannot import the sim: it sits above)
         "ssm_vla.node_parameters": ["piper_sim_bridge = piper_sim_bridge.parameters:NODE_PARAMETERS"],
+        # its own `ssm-vla` subcommands (name = module with register(subparsers, common)): see cli/main.py
+        "ssm_vla.cli": ["check-tasks = piper_sim_bridge.check_tasks_command"],
     },
 )

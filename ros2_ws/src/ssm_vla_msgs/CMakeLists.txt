@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LatentPlan.msg"
   "msg/PolicyStatus.msg"
   "msg/EpisodeStatus.msg"
+  "msg/SimStatus.msg"
   "srv/SetInstruction.srv"
   "srv/ResetEpisode.srv"
   "srv/StartRecording.srv"

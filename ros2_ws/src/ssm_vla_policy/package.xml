@@ -19,6 +19,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ssm_vla_msgs</exec_depend>
+  <exec_depend>ssm_vla_ros</exec_depend>
   <exec_depend>piper_msgs</exec_depend>
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>launch</exec_depend>

@@ -1,4 +1,5 @@
-"""Episodes: planning a (seeded, bit-for-bit repeatable) start, and judging success as it runs.
+"""Episodes in the sim: building the planned start (ssm_vla.tasks.planning: seeded, bit-for-bit repeatable) and
+judging success as it runs.
 
 A task's success predicate is checked every tick while its subtask is current; the first tick it
 holds marks the subtask done and the next one starts (CALVIN's rule). Predicates read sim state
@@ -13,81 +14,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from piper_sim_bridge.scene import Scene, build_scene
-from piper_sim_bridge.task_suite import TaskSuite
 from piper_sim_bridge.world import PiperWorld, p
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, POWER_ON_REST_ARM_POSITIONS
+from ssm_vla.tasks.planning import EpisodeSpec
+from ssm_vla.tasks.suite import TaskSuite
 
 SETTLE_S = 0.25  # objects drop a fraction of a millimetre onto the table, then rest
 START_GRIPPER_OPENING = 0.05
 # Where an episode puts the arm and gripper (opening, m): the home posture the demonstrations start from,
 # or the power-on rest pose a real Piper starts in (gripper closed, as the driver leaves it on enable).
 START_POSES = {"home": (HOME_ARM_POSITIONS, START_GRIPPER_OPENING), "rest": (POWER_ON_REST_ARM_POSITIONS, 0.0)}
-
-
-@dataclass(frozen=True)
-class ObjectStart:
-    x: float
-    y: float
-    yaw: float
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    tasks: tuple[str, ...]
-    seed: int
-    variant: str
-    instructions: tuple[str, ...]
-    drawer_open: bool
-    objects: dict[str, ObjectStart]
-
-
-def plan_episode(suite: TaskSuite, tasks: list[str] | tuple[str, ...], seed: int, variant: str,
-                 chain_length: int = 5, instructions: list[str] | tuple[str, ...] = ()) -> EpisodeSpec:
-    """The start of an episode: task chain, instructions, object placements, drawer state.
-
-    With no tasks, a random valid chain of `chain_length` tasks is drawn. The result depends only
-    on (tasks, seed, variant). `instructions`, one per task, replace the suite's paraphrases (the
-    draw from the seed still happens, so the scene is the same either way).
-    """
-    suite.variant(variant)
-    rng = np.random.default_rng([int(seed), ord(variant[0])])
-    drawer_states = [("closed", "open")[i] for i in rng.permutation(2)]
-    tasks = list(tasks)
-    if tasks:
-        problems = []
-        for drawer in drawer_states:
-            facts = dict(suite.initial_facts, drawer=drawer)
-            problem = suite.chain_problem(tasks, facts)
-            if problem is None:
-                break
-            problems.append(problem)
-        else:
-            raise ValueError(f"task chain {tasks} cannot run: {problems[0]}")
-    else:
-        drawer = drawer_states[0]
-        tasks = suite.sample_chain(rng, chain_length, dict(suite.initial_facts, drawer=drawer))
-    drawn = tuple(str(rng.choice(suite.task(t).instructions)) for t in tasks)
-    if instructions:
-        if len(instructions) != len(tasks):
-            raise ValueError(f"{len(instructions)} instructions for {len(tasks)} tasks {list(tasks)}: give one per task")
-        if not all(str(text).strip() for text in instructions):
-            raise ValueError(f"empty instruction in {list(instructions)}")
-        drawn = tuple(str(text).strip() for text in instructions)
-    return EpisodeSpec(tuple(tasks), int(seed), variant, drawn, drawer == "open", _place_objects(suite, rng))
-
-
-def _place_objects(suite: TaskSuite, rng: np.random.Generator) -> dict[str, ObjectStart]:
-    placed: dict[str, ObjectStart] = {}
-    for name, region in suite.start_regions.items():
-        for _ in range(1000):
-            candidate = ObjectStart(float(rng.uniform(*region.x)), float(rng.uniform(*region.y)),
-                                    float(rng.uniform(*region.yaw)))
-            if all(math.hypot(candidate.x - o.x, candidate.y - o.y) >= suite.min_separation for o in placed.values()):
-                placed[name] = candidate
-                break
-        else:
-            raise ValueError(f"cannot place {name} {suite.min_separation} m from the other objects")
-    return placed
 
 
 def yaw_of(pose: np.ndarray) -> float:

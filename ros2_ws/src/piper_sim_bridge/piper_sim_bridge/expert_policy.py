@@ -26,9 +26,9 @@ import numpy as np
 from piper_sim_bridge.episodes import EpisodeRun
 from piper_sim_bridge.experts import Expert, ExpertFailure
 from piper_sim_bridge.scripted import SETTLE_AFTER_S
-from piper_sim_bridge.world import JointTarget
 from ssm_vla.action_space import actions_from_poses, get_action_space
 from ssm_vla.robot.kinematics import PiperKinematics
+from ssm_vla_ros.driver_commands import JointTarget
 
 RUNNING, FINISHED, FAILED = "running", "finished", "failed"
 

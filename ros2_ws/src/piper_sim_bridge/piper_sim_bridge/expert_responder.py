@@ -3,8 +3,8 @@
 With `expert_policy:=true` the bridge answers every Observation the way a policy node does
 (subscribe to `observation`, publish `action_chunk` stamped with the observation's stamp), so
 `ssm-vla collect` records demonstrations through the same observation -> chunk -> executor path a
-learned policy uses. Its state (running, finished, failed with the reason) goes on /diagnostics as
-"sim_bridge: expert", published at once when it changes.
+learned policy uses. Its state (running, finished, failed with the reason) goes out at once when it changes, typed
+in the bridge's SimStatus (for `collect`) and on /diagnostics as "sim_bridge: expert" (for people).
 """
 
 from __future__ import annotations
@@ -20,22 +20,23 @@ from piper_sim_bridge.expert_policy import FAILED, FINISHED, ExpertPolicy
 from ssm_vla.action_space import get_action_space
 from ssm_vla.interface import ARM_JOINT_NAMES, STACK, joint_positions
 from ssm_vla.robot.kinematics import PiperKinematics
-from ssm_vla_msgs.msg import ActionChunk, Observation, StageTiming
-from ssm_vla_policy import qos
-from ssm_vla_policy.chunk_messages import chunk_message
-from ssm_vla_policy.node_runtime import ERROR, OK, NodeConfigError, diagnostic_status, to_seconds
+from ssm_vla_msgs.msg import ActionChunk, Observation, SimStatus, StageTiming
+from ssm_vla_ros import qos
+from ssm_vla_ros.chunk_messages import chunk_message
+from ssm_vla_ros.node_runtime import ERROR, OK, NodeConfigError, diagnostic_status, to_seconds
 
 DIAGNOSTIC_NAME = "sim_bridge: expert"
 
 
 class ExpertResponder:
     def __init__(self, node: Node, lock: threading.RLock, control_hz: float,
-                 publish_diagnostics: Callable[[], None], space: str, horizon: int, period_s: float):
-        """`space`, `horizon`, `period_s`: the bridge's expert_* parameters (piper_sim_bridge/parameters.py)."""
+                 report: Callable[[], None], space: str, horizon: int, period_s: float):
+        """`space`, `horizon`, `period_s`: the bridge's expert_* parameters (piper_sim_bridge/parameters.py);
+        `report`: publishes the bridge's status (SimStatus and /diagnostics), called when the expert's state changes."""
         self._node = node
         self._lock = lock
         self._control_hz = control_hz
-        self._publish_diagnostics = publish_diagnostics
+        self._report = report
         self._horizon = horizon
         try:
             self._space = get_action_space(space)
@@ -58,7 +59,8 @@ class ExpertResponder:
         """Called (under the bridge's lock) after every reset."""
         self._policy = ExpertPolicy(run, self._space.name, self._horizon, self._period_ticks, self._kinematics)
         self._start_tick, self._episode_id, self._answered = run.start_tick, episode_id, 0
-        self._publish_diagnostics()
+        self._reported_state = self._policy.state
+        self._report()
 
     def _on_observation(self, msg: Observation) -> None:
         tick = round(to_seconds(msg.header.stamp) * self._control_hz)
@@ -78,13 +80,24 @@ class ExpertResponder:
         out.timing = [StageTiming(stage="scripted_expert", duration_s=time.perf_counter() - started)]
         self._pub.publish(out)
         if state != self._reported_state:
-            self._publish_diagnostics()
+            self._reported_state = state
+            self._report()
+
+    def sim_status_fields(self) -> dict:
+        """The expert_* fields of SimStatus."""
+        policy = self._policy
+        if policy is None:
+            return {"expert_state": SimStatus.EXPERT_WAITING}
+        state = {FAILED: SimStatus.EXPERT_FAILED, FINISHED: SimStatus.EXPERT_FINISHED}.get(
+            policy.state, SimStatus.EXPERT_RUNNING)
+        return {"expert_state": state, "expert_episode_id": self._episode_id, "expert_subtask": policy.subtask + 1,
+                "expert_chunks": self._answered, "expert_message": policy.reason if state == SimStatus.EXPERT_FAILED
+                else ""}
 
     def status(self):
         policy = self._policy
         if policy is None:
             return diagnostic_status(OK, DIAGNOSTIC_NAME, "waiting for the first episode")
-        self._reported_state = policy.state
         values = {"episode": self._episode_id, "subtask": policy.subtask + 1, "chunks": self._answered,
                   "action_space": self._space.name}
         if policy.state == FAILED:

@@ -16,9 +16,9 @@ import numpy as np
 import pinocchio as pin
 
 from piper_sim_bridge.episodes import EpisodeRun, yaw_of
-from piper_sim_bridge.world import JointTarget
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics, pose_matrix, top_down_rotation
+from ssm_vla_ros.driver_commands import JointTarget
 
 OPEN = 0.07
 CARRY_Z = 0.10  # tool height for carrying: a held ball clears the box's 6 cm walls

@@ -10,7 +10,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from piper_sim_bridge.episodes import EpisodeRun
 from piper_sim_bridge.world import CameraImage
 from ssm_vla_msgs.msg import EpisodeStatus
-from ssm_vla_policy.node_runtime import to_time
+from ssm_vla_ros.node_runtime import to_time
 
 
 def image_messages(image: CameraImage, time_s: float) -> tuple[Image, Image, CameraInfo]:

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from piper_sim_bridge.task_suite import FurnitureSpec, ObjectSpec, SceneVariant, TaskSuite
+from ssm_vla.tasks.suite import FurnitureSpec, ObjectSpec, SceneVariant, TaskSuite
 from piper_sim_bridge.world import Lighting, PiperWorld, p, pose_from_pybullet
 
 TABLE_SIZE = (0.9, 1.0, 0.04)

@@ -37,27 +37,26 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Bool, Header
 
 from piper_sim_bridge.driver_interface import (
-    CommandRejected,
     FirmwareFault,
     JointStateFault,
     arm_status_fields,
-    command_layout_problem,
     faulted_joint_state,
     joint_state_fields,
-    parse_joint_command,
 )
-from piper_sim_bridge.episodes import SETTLE_S, EpisodeRun, plan_episode
+from piper_sim_bridge.episodes import SETTLE_S, EpisodeRun
+from ssm_vla.tasks.planning import plan_episode
 from piper_sim_bridge.expert_responder import ExpertResponder
 from piper_sim_bridge.lockstep import STREAMS, StampBarrier
 from piper_sim_bridge.parameters import SimBridgeParameters
 from piper_sim_bridge.ros_conversions import episode_status, image_messages, pose_message
-from piper_sim_bridge.task_suite import load_suite
-from piper_sim_bridge.world import DEFAULT_CAMERAS, CameraConfig, JointTarget, PiperWorld, RenderError
+from ssm_vla.tasks.suite import load_suite
+from piper_sim_bridge.world import DEFAULT_CAMERAS, CameraConfig, PiperWorld, RenderError
 from ssm_vla.interface import DRIVER, DRIVER_PERIOD_S, STACK, camera_topic
-from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, PolicyStatus
+from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, PolicyStatus, SimStatus
 from ssm_vla_msgs.srv import ResetEpisode
-from ssm_vla_policy import qos
-from ssm_vla_policy.node_runtime import (
+from ssm_vla_ros import qos
+from ssm_vla_ros.driver_commands import CommandRejected, JointTarget, command_layout_problem, parse_joint_command
+from ssm_vla_ros.node_runtime import (
     ERROR,
     OK,
     WARN,
@@ -219,7 +218,9 @@ class SimBridgeNode(Node):
         self.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, qos.STATUS)
         self.create_service(ResetEpisode, STACK.reset_episode_service, self._on_reset)
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
-        self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._diagnostics.publish, p.expert_action_space,
+        self._sim_status_pub = self.create_publisher(SimStatus, STACK.sim_status, qos.STATUS)
+        self.create_timer(1.0, self._publish_sim_status)
+        self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._report, p.expert_action_space,
                                        p.expert_horizon, p.expert_period_s) if expert else None
 
         self._requests: queue.Queue[_ResetRequest] = queue.Queue()
@@ -534,6 +535,21 @@ class SimBridgeNode(Node):
         self._arm_status_pub.publish(status)
 
     # -- health ----------------------------------------------------------------------------------
+    def _report(self) -> None:
+        """Both status streams at once (the expert's state changed)."""
+        self._publish_sim_status()
+        self._diagnostics.publish()
+
+    def _publish_sim_status(self) -> None:
+        with self._lock:
+            msg = SimStatus(real_time_factor=float(self._rtf), sim_time_s=float(self._world.sim_time),
+                            timing_mode=self._mode, expert_state=SimStatus.EXPERT_OFF)
+            if self._expert is not None:
+                for name, value in self._expert.sim_status_fields().items():
+                    setattr(msg, name, value)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._sim_status_pub.publish(msg)
+
     def _collect_diagnostics(self):
         with self._lock:
             sim = diagnostic_status(OK, "sim_bridge: simulation", f"{self._mode}, variant {self._variant}", {

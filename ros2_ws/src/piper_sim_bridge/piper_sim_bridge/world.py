@@ -24,6 +24,7 @@ from ssm_vla.robot.description import (
     opening_from_fingers,
 )
 from ssm_vla.stdio import stdout_to_stderr
+from ssm_vla_ros.driver_commands import JointTarget
 
 with stdout_to_stderr():  # pybullet prints its build time on stdout when imported
     import pybullet as p
@@ -77,16 +78,6 @@ class CameraImage:
     depth: np.ndarray  # (H, W) float32 metres along the optical axis; 0 = no return
     K: np.ndarray  # 3x3
     pose: np.ndarray  # 4x4 optical frame in base_link
-
-
-@dataclass
-class JointTarget:
-    """What the driver was last told: arm joint targets, gripper opening, speed and gripper force."""
-
-    arm: np.ndarray
-    gripper: float
-    speed_fraction: float = 1.0
-    gripper_force: float = 10.0  # N per finger
 
 
 @dataclass

@@ -17,10 +17,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from ssm_vla.interface import STACK
+from ssm_vla_msgs.msg import SimStatus
 from ssm_vla_msgs.srv import StartRecording, StopRecording
 from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
-
-EXPERT_DIAGNOSTIC = "sim_bridge: expert"  # see piper_sim_bridge.expert_responder
+from ssm_vla_ros import qos
 
 
 @dataclass(frozen=True)
@@ -64,15 +64,18 @@ class Collector(GraphOperator):
         self.source, self.action_space, self.control_period_s = source, action_space, control_period_s
         self._start = self.node.create_client(StartRecording, STACK.start_recording_service)
         self._stop = self.node.create_client(StopRecording, STACK.stop_recording_service)
+        self.sim_status: SimStatus | None = None  # the newest
+        self.node.create_subscription(SimStatus, STACK.sim_status, self._on_sim_status, qos.STATUS_BUFFERED)
 
-    def _expert_state(self, episode_id: int) -> tuple[str, str]:
-        """("running" | "finished" | "failed", message) of the expert for this episode."""
-        status = self.diagnostics.get(EXPERT_DIAGNOSTIC)
-        if status is None or self.diagnostic_value(EXPERT_DIAGNOSTIC, "episode") != str(episode_id):
-            return "running", ""
-        if status.message.startswith("failed"):
-            return "failed", status.message
-        return ("finished" if status.message == "finished" else "running"), status.message
+    def _on_sim_status(self, msg: SimStatus) -> None:
+        self.sim_status = msg
+
+    def _expert_failure(self, episode_id: int) -> str | None:
+        """Why the scripted expert gave up on this episode; None while it has not."""
+        status = self.sim_status
+        if status is None or status.expert_episode_id != episode_id or status.expert_state != SimStatus.EXPERT_FAILED:
+            return None
+        return status.expert_message or "failed (no reason given)"
 
     def wait_until_ready(self, timeout_s: float = 60.0) -> None:
         self.wait_for_services((self.reset_client, self._start, self._stop), timeout_s)
@@ -126,9 +129,9 @@ class Collector(GraphOperator):
                     return True, "", status
                 if status.elapsed_s > sim_limit:
                     return False, f"not done after {sim_limit:.0f} s of sim time", status
-            state, message = self._expert_state(episode_id)
-            if state == "failed" and success_at is None:
-                return False, f"expert {message}", status
+            failure = self._expert_failure(episode_id)
+            if failure is not None and success_at is None:
+                return False, f"expert failed: {failure}", status
             if time.monotonic() - started > wall_limit:
                 return False, f"not done after {wall_limit:.0f} s of wall time (is the graph stuck?)", status
 

@@ -24,7 +24,7 @@ import numpy as np
 from ssm_vla.interface import STACK
 from sensor_msgs.msg import Image
 from ssm_vla_msgs.msg import ActionChunk, LatentPlan, Observation, PolicyStatus
-from ssm_vla_policy import qos
+from ssm_vla_ros import qos
 from ssm_vla_policy.eval_report import RolloutFrame
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
 from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
@@ -57,8 +57,8 @@ def plan_chains(count: int, chain_length: int, variant: str, seed: int, tasks: S
     """The chains to run. chain_length 1 with `tasks`: `count` episodes of each task (single-task rates).
     Otherwise `count` chains drawn with the suite's fact rules. Seeds count up from `seed`; `instructions`
     ({task: [phrasing, ...]}) replaces the suite's templates (one is drawn per subtask from the seed)."""
-    from piper_sim_bridge.episodes import plan_episode
-    from piper_sim_bridge.task_suite import load_suite
+    from ssm_vla.tasks.planning import plan_episode
+    from ssm_vla.tasks.suite import load_suite
 
     suite = load_suite()
     if tasks and chain_length != 1:

@@ -17,7 +17,7 @@ from std_msgs.msg import String
 from ssm_vla.interface import STACK
 from ssm_vla_msgs.msg import EpisodeStatus
 from ssm_vla_msgs.srv import ResetEpisode
-from ssm_vla_policy import qos
+from ssm_vla_ros import qos
 
 
 class OperatorError(RuntimeError):

@@ -11,7 +11,7 @@ import sys
 import time
 
 from ssm_vla_policy.cli.bench_sim import bridge
-from ssm_vla_policy.cli.output import CliError
+from ssm_vla.cli_output import CliError
 
 def _percentiles_ms(seconds: list[float]) -> tuple[float, float, float]:
     import numpy as np
@@ -102,11 +102,11 @@ def bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     from ssm_vla.interface import DRIVER_JOINT_NAMES
     from ssm_vla.robot.kinematics import PiperKinematics
     from ssm_vla_msgs.msg import ActionChunk
-    from ssm_vla_policy import qos
+    from ssm_vla_ros import qos
     from ssm_vla_policy.ament import find_executable
-    from ssm_vla_policy.chunk_messages import chunk_message
+    from ssm_vla_ros.chunk_messages import chunk_message
     from ssm_vla_policy.execution.reference_motions import PERIOD_S, SQUARE_DURATION_S, SquareFollower
-    from ssm_vla_policy.node_runtime import to_seconds
+    from ssm_vla_ros.node_runtime import to_seconds
 
     log_dir = tempfile.mkdtemp(prefix="ssm-vla-bench-executor-")
     kinematics = PiperKinematics()

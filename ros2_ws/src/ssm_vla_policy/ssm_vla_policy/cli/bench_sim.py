@@ -11,18 +11,19 @@ import subprocess
 import sys
 import time
 
-from ssm_vla_policy.cli.output import CliError, require_simulator
+from ssm_vla.interface import STACK
+from ssm_vla.cli_output import CliError, require_simulator
 
 class _BridgeProbe:
     """Runs a sim_bridge process and watches it from a node of our own."""
 
     def __init__(self, parameters: dict, log_dir: str, consume: bool):
         import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Image, JointState
 
-        from ssm_vla_policy import qos
+        from ssm_vla_msgs.msg import SimStatus
+        from ssm_vla_ros import qos
         from ssm_vla_policy.ament import find_executable
 
         args = [str(find_executable("piper_sim_bridge", "sim_bridge")), "--ros-args"]
@@ -38,23 +39,20 @@ class _BridgeProbe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.clock = None  # (wall, sim) of the newest /clock
-        self.reported_rtf: list[float] = []  # the bridge's own real-time factor, from /diagnostics
+        self.reported_rtf: list[float] = []  # the bridge's own real-time factor, from its SimStatus
         self.states: list[tuple[float, JointState]] = []
         self.frames: list[float] = []
         self.on_state = lambda m: self.states.append((time.monotonic(), m))
-        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, qos.STATUS)
+        self.node.create_subscription(SimStatus, STACK.sim_status, self._on_sim_status, qos.STATUS)
         if consume:  # a consumer of the 200 Hz streams, as camera ingest and the executor will be
             self.node.create_subscription(Clock, "/clock", self._on_clock, qos.STATUS_BUFFERED)
             self.node.create_subscription(JointState, "joint_states_single", lambda m: self.on_state(m), qos.DRIVER_FEEDBACK_BUFFERED)
             self.node.create_subscription(Image, "cameras/scene/color/image_raw",
                                           lambda m: self.frames.append(time.monotonic()), qos.SENSOR_DATA)
 
-    def _on_diagnostics(self, msg) -> None:
-        for status in msg.status:
-            if status.name == "sim_bridge: simulation":
-                values = {kv.key: kv.value for kv in status.values}
-                self.reported_rtf.append(float(values["real_time_factor"]))
-                self.clock = self.clock or (time.monotonic(), float(values["sim_time_s"]))
+    def _on_sim_status(self, msg) -> None:
+        self.reported_rtf.append(msg.real_time_factor)
+        self.clock = self.clock or (time.monotonic(), msg.sim_time_s)
 
     def _on_clock(self, msg) -> None:
         self.clock = (time.monotonic(), msg.clock.sec + msg.clock.nanosec * 1e-9)
@@ -106,7 +104,7 @@ def _real_time_factor(probe: _BridgeProbe, warmup_s: float, window_s: float) -> 
         probe.spin_for(0.1)
     window = probe.reported_rtf[seen:]
     if not window:
-        raise CliError("sim_bridge reported no real-time factor on /diagnostics")
+        raise CliError(f"sim_bridge reported no real-time factor on {STACK.sim_status}")
     return statistics.fmean(window)
 
 
@@ -114,7 +112,7 @@ def _answer_every_tick(probe: _BridgeProbe):
     """Be the executor lock-step waits for: answer each joint state with a hold command of its stamp."""
     from sensor_msgs.msg import JointState
 
-    from ssm_vla_policy import qos
+    from ssm_vla_ros import qos
 
     publisher = probe.node.create_publisher(JointState, "joint_ctrl_single", qos.COMMANDS)
 
@@ -131,7 +129,7 @@ def _command_latency_ms(probe: _BridgeProbe, trials: int) -> list[float]:
     """Wall time from publishing a joint1 step to the step showing in joint_states_single."""
     from sensor_msgs.msg import JointState
 
-    from ssm_vla_policy import qos
+    from ssm_vla_ros import qos
 
     publisher = probe.node.create_publisher(JointState, "joint_ctrl_single", qos.COMMANDS)
     probe.spin_for(1.0)

@@ -40,11 +40,11 @@ MATCH_TIMEOUT_S = 30.0  # the publisher's wait for camera_ingest's subscriptions
 def _publisher(duration_s: float, out: str) -> None:
     import numpy as np
     import rclpy
-    from ssm_vla_policy import qos
+    from ssm_vla_ros import qos
     from sensor_msgs.msg import CameraInfo, Image, JointState
 
     from ssm_vla.interface import CAMERA_NAMES, DRIVER, DRIVER_JOINT_NAMES, camera_topic
-    from ssm_vla_policy.node_runtime import to_time
+    from ssm_vla_ros.node_runtime import to_time
     from ssm_vla_policy.transport import keep_large_buffers_in_heap
 
     keep_large_buffers_in_heap()
@@ -109,8 +109,8 @@ def _subscriber(duration_s: float, out: str) -> None:
     from rclpy.executors import ExternalShutdownException
 
     from ssm_vla_msgs.msg import Observation
-    from ssm_vla_policy import qos
-    from ssm_vla_policy.node_runtime import to_seconds
+    from ssm_vla_ros import qos
+    from ssm_vla_ros.node_runtime import to_seconds
     from ssm_vla_policy.transport import keep_large_buffers_in_heap
 
     keep_large_buffers_in_heap()  # as a consumer of 4 MB Observations should (the policy node)
@@ -198,7 +198,7 @@ def _run(shm: bool, duration_s: float, log_dir: str) -> dict:
 
 def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> dict:
     from ssm_vla_policy.ament import find_executable
-    from ssm_vla_policy.cli.output import CliError
+    from ssm_vla.cli_output import CliError
     from ssm_vla_policy.transport import PROFILE_VARIABLES, large_message_profile
 
     for name in PROFILE_VARIABLES:

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from ssm_vla.action_space import ACTION_SPACES, DEFAULT_ACTION_SPACE
-from ssm_vla_policy.cli.output import CliError, CommandResult, require_simulator
+from ssm_vla.cli_output import CliError, CommandResult, require_simulator
 from ssm_vla_policy.graph import GraphOptions, build_graph
 
 EXPERT_PERIOD_S = 0.1  # the expert answers every camera frame (10 Hz), like a 10 Hz policy
@@ -18,8 +18,8 @@ EXPERT_PERIOD_S = 0.1  # the expert answers every camera frame (10 Hz), like a 1
 
 def plan(tasks: list[str], episodes: int, variant: str, seed: int) -> list:
     """Every episode to collect: `episodes` of each task, seeds seed, seed+1, ... in order."""
-    from piper_sim_bridge.episodes import plan_episode
-    from piper_sim_bridge.task_suite import load_suite
+    from ssm_vla.tasks.planning import plan_episode
+    from ssm_vla.tasks.suite import load_suite
 
     from ssm_vla_policy.collection import PlannedEpisode
 
@@ -37,7 +37,7 @@ def plan(tasks: list[str], episodes: int, variant: str, seed: int) -> list:
 
 
 def _all_tasks() -> list[str]:
-    from piper_sim_bridge.task_suite import load_suite
+    from ssm_vla.tasks.suite import load_suite
 
     return list(load_suite().tasks)
 

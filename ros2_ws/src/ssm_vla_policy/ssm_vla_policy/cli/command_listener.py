@@ -17,7 +17,7 @@ from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ssm_vla.interface import DRIVER
-from ssm_vla_policy import qos
+from ssm_vla_ros import qos
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from ssm_vla.config import to_mapping
-from ssm_vla_policy.cli.output import CliError, CommandResult
+from ssm_vla.cli_output import CliError, CommandResult
 from ssm_vla_policy.graph import PROFILES, Graph, GraphOptions, build_graph
 
 

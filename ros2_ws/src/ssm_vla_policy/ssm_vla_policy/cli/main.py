@@ -1,8 +1,13 @@
-"""`ssm-vla`: entry point and dispatch. Subcommands live in modules of their own."""
+"""`ssm-vla`: entry point and dispatch. Subcommands live in modules of their own: this package's, and those other
+packages register in the `ssm_vla.cli` entry-point group (name: the command; value: a module with
+`register(subparsers, common)`), as the simulator does for `check-tasks`. A registered module that does not import
+(its package half-installed, or hidden) still gets its command, which says so in one line."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.metadata
 import sys
 from collections.abc import Sequence
 
@@ -15,14 +20,14 @@ from ssm_vla_policy.cli import (
     faults_command,
     graph_commands,
     lam_commands,
-    sim_commands,
     train_commands,
     vla_commands,
 )
-from ssm_vla_policy.cli.output import CliError, CommandResult, json_stdout, write_json
+from ssm_vla.cli_output import CliError, CommandResult, json_stdout, write_json
 
-_MODULES = (doctor, graph_commands, sim_commands, bench_commands, collect_command, dataset_commands, train_commands,
+_MODULES = (doctor, graph_commands, bench_commands, collect_command, dataset_commands, train_commands,
             lam_commands, vla_commands, eval_command, faults_command)
+PLUGIN_GROUP = "ssm_vla.cli"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -37,7 +42,28 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for module in _MODULES:
         module.register(subparsers, common)
+    for entry in sorted(importlib.metadata.entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
+        try:
+            module = importlib.import_module(entry.value)
+        except ImportError as exc:
+            _register_unavailable(subparsers, entry, exc)
+        else:
+            module.register(subparsers, common)
     return parser
+
+
+def _register_unavailable(subparsers: argparse._SubParsersAction, entry, exc: ImportError) -> None:
+    package = entry.value.split(".")[0]
+    reason = (f"`ssm-vla {entry.name}` needs the package {package}, which does not import ({exc}): build it "
+              "(`make setup`, or colcon build it into your workspace)")
+
+    def unavailable(args: argparse.Namespace) -> CommandResult:
+        raise CliError(reason, exit_code=2)
+
+    parser = subparsers.add_parser(entry.name, help=f"(unavailable: {package} does not import)", add_help=False)
+    parser.add_argument("rest", nargs=argparse.REMAINDER)
+    parser.add_argument("--json", action="store_true")
+    parser.set_defaults(handler=unavailable)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

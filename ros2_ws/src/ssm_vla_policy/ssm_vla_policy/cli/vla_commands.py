@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 
-from ssm_vla_policy.cli.output import CommandResult, reported
+from ssm_vla.cli_output import CommandResult, reported
 from ssm_vla_policy.cli.run_arguments import add_train_command, reporting_rank, resolved_configs, run_report
 
 

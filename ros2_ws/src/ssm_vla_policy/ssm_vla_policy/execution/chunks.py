@@ -15,6 +15,8 @@ from ssm_vla.action_space import ActionSpace, get_action_space, tcp_poses, valid
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics
 
+from ssm_vla_ros.chunk_messages import Chunk
+
 FLOAT32_SLACK_M = 1e-6
 # Every row is planned (IK) under the executor's lock, where the control loop waits: ~0.5 ms a row, so a
 # million-row chunk stalled the arm for minutes. The stack's policies send 10 rows; 100 are 10 s at 10 Hz.
@@ -29,28 +31,11 @@ class ChunkRejected(ValueError):
 
 
 @dataclass(frozen=True)
-class Chunk:
-    stamp_s: float  # the observation the chunk was computed from
-    action_space: str
-    horizon: int
-    action_dim: int
-    period_s: float
-    actions: np.ndarray  # flat, row-major, horizon * action_dim
-
-
-@dataclass(frozen=True)
 class PlannedChunk:
     stamp_s: float
     period_s: float
     targets: np.ndarray  # (horizon, 7): joint1..joint6 rad, gripper opening m
     tcp: np.ndarray  # (horizon, 3) TCP positions the targets reach (for visualisation)
-
-
-def chunk_from_message(msg) -> Chunk:
-    """The Chunk of an ssm_vla_msgs/ActionChunk (or anything with its fields), as the executor receives it."""
-    stamp, period = msg.header.stamp, msg.control_period
-    return Chunk(stamp.sec + stamp.nanosec * 1e-9, msg.action_space, int(msg.horizon), int(msg.action_dim),
-                 period.sec + period.nanosec * 1e-9, np.asarray(msg.actions, dtype=float))
 
 
 def check_timing(chunk: Chunk, now_s: float, max_age_s: float, max_future_s: float) -> None:

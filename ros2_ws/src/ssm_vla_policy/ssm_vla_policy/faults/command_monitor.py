@@ -43,6 +43,18 @@ STILL_RAD = 1e-4  # a command within this of the previous one (every joint, rad;
 COMMAND_STREAM_FILE = "command_stream.npz"  # what the monitor saw, for a look at a violation afterwards
 
 
+def unseen_commands(sequence: int, last: int) -> tuple[int, int]:
+    """(lost, unseen_at_start) before a command numbered `sequence` by its publisher, when the last one this monitor
+    got was numbered `last` (0: none yet). Each executor process's publisher numbers its messages from 1, so a
+    number at or below the last (or the very first one) is a new process, whose commands before the first seen
+    here went out before this subscription matched it; a number further on skips commands that were lost."""
+    if sequence <= 0:  # the middleware gives no numbers
+        return 0, 0
+    if last <= 0 or sequence <= last:
+        return 0, sequence - 1
+    return sequence - last - 1, 0
+
+
 @dataclass(frozen=True)
 class LimitViolation:
     time_s: float  # wall time the command arrived (the monitor's clock)
@@ -62,6 +74,11 @@ class Analysis:
     peak_ratio: dict[str, float]  # the largest fraction of each limit seen
     holds_at_measured: int  # jumps to the measured arm
     commands_lost: int = 0  # sent by the executor but never seen here (the differences start again after each loss)
+    # A new executor process's first commands, sent before this monitor's subscription matched its publisher (DDS
+    # discovery of a new process took up to 2.4 s on a busy machine): their count, and in how many executor lives.
+    # The first command seen is then not judged against the old executor's last one.
+    commands_unseen_at_start: int = 0
+    late_starts: int = 0
 
 
 @dataclass
@@ -83,6 +100,8 @@ class CommandMonitor:
     all_stamped: bool = True  # every command so far came with the executor's stamp
     # index of a command -> how many the executor sent just before it that never reached this monitor
     lost_before: dict[int, int] = field(default_factory=dict)
+    # index of the first command seen from a new executor process -> how many it sent before that one
+    unseen_at_start: dict[int, int] = field(default_factory=dict)
     malformed: list[LimitViolation] = field(default_factory=list)
     measured_times: list[float] = field(default_factory=list)
     measured: list[np.ndarray] = field(default_factory=list)
@@ -95,11 +114,13 @@ class CommandMonitor:
         return cls(MotionLimits.for_piper(description, velocity_scale, acceleration_scale), description, period_s)
 
     # -- recording (cheap: called from callbacks) ------------------------------------------------------
-    def add(self, time_s: float, command, stamp_s: float | None = None, lost_before: int = 0) -> None:
+    def add(self, time_s: float, command, stamp_s: float | None = None, lost_before: int = 0,
+            unseen_at_start: int = 0) -> None:
         """One joint command as sent (joint1..6 rad, gripper opening m), received at wall time time_s, stamped
         stamp_s by the executor (if known); lost_before: commands the executor sent just before it that never
         arrived (from the publisher's sequence numbers). A reliable publisher keeps only its last 10 for a reader
-        that falls behind, and a lost command would read as a step twice as long."""
+        that falls behind, and a lost command would read as a step twice as long. unseen_at_start: this is the
+        first command seen from a new executor process, which had sent that many before it (see unseen_commands)."""
         q = np.asarray(command, dtype=float)
         if q.shape != (7,):
             self.malformed.append(LimitViolation(time_s, "layout", -1, float(q.size), 7.0))
@@ -108,6 +129,8 @@ class CommandMonitor:
         else:  # commands first: a reader on another thread bisects `times` and then indexes `commands`
             if lost_before > 0:
                 self.lost_before[len(self.commands)] = lost_before
+            if unseen_at_start > 0:
+                self.unseen_at_start[len(self.commands)] = unseen_at_start
             self.commands.append(q)
             self.all_stamped = self.all_stamped and stamp_s is not None
             self.stamps.append(time_s if stamp_s is None else stamp_s)
@@ -121,9 +144,12 @@ class CommandMonitor:
 
     def save(self, path) -> None:
         """Everything recorded, as arrays (numpy .npz), for a look at a violation after the run."""
-        lost = np.array([[i, n] for i, n in sorted(self.lost_before.items())], dtype=int).reshape(-1, 2)
+        def pairs(counts: dict[int, int]) -> np.ndarray:
+            return np.array(sorted(counts.items()), dtype=int).reshape(-1, 2)
+
         np.savez_compressed(path, times=np.array(self.times), stamps=np.array(self.stamps),
-                            commands=np.array(self.commands).reshape(-1, 7), lost_before=lost,
+                            commands=np.array(self.commands).reshape(-1, 7), lost_before=pairs(self.lost_before),
+                            unseen_at_start=pairs(self.unseen_at_start),
                             measured_times=np.array(self.measured_times),
                             measured_stamps=np.array(self.measured_stamps),
                             measured=np.array(self.measured).reshape(-1, 7))
@@ -164,7 +190,8 @@ class CommandMonitor:
                 run, previous_t = [], None
                 continue
             violations += self._position(t, q)
-            if i in self.lost_before:  # what the arm was asked in between is unknown: the differences start again
+            if i in self.lost_before or i in self.unseen_at_start:  # what the arm was asked in between is unknown:
+                # the differences start again
                 run, previous_t = [q], stamp
                 continue
             excess = np.abs(q - run[-1]) / steps if run else np.zeros(7)
@@ -181,7 +208,8 @@ class CommandMonitor:
             run = [*run[-3:], q]
             violations += self._derivatives(t, run, peak)
             previous_t = stamp
-        return Analysis(violations, peak, holds, sum(self.lost_before.values()))
+        return Analysis(violations, peak, holds, sum(self.lost_before.values()), sum(self.unseen_at_start.values()),
+                        len(self.unseen_at_start))
 
     def _position(self, time_s: float, q: np.ndarray) -> list[LimitViolation]:
         out = []

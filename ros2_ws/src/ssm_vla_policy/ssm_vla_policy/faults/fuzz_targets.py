@@ -92,7 +92,8 @@ def valid_chunk() -> ActionChunk:
 
 
 def _run_chunk(msg: ActionChunk) -> str | None:
-    from ssm_vla_policy.execution.chunks import ChunkRejected, chunk_from_message
+    from ssm_vla_policy.execution.chunks import ChunkRejected
+    from ssm_vla_ros.chunk_messages import chunk_from_message
 
     executor = _Executor()
     chunk = chunk_from_message(msg)
@@ -233,8 +234,7 @@ def valid_command() -> JointState:
 
 
 def _run_command(msg: JointState) -> str | None:
-    from piper_sim_bridge.driver_interface import parse_joint_command
-    from piper_sim_bridge.world import JointTarget
+    from ssm_vla_ros.driver_commands import JointTarget, parse_joint_command
 
     previous = JointTarget(np.asarray(HOME_ARM_POSITIONS, dtype=float), 0.03, 1.0, 2.0)
     target = parse_joint_command(msg.name, msg.position, msg.velocity, msg.effort, _DESCRIPTION, previous)
@@ -247,9 +247,9 @@ def _run_command(msg: JointState) -> str | None:
 
 
 def targets() -> list[Target]:
-    from piper_sim_bridge.driver_interface import CommandRejected
     from ssm_vla_policy.execution.chunks import ChunkRejected
     from ssm_vla_policy.inference.observations import ObservationError
+    from ssm_vla_ros.driver_commands import CommandRejected
 
     import ssm_vla.vla.policy  # noqa: F401 -- torch, imported once here: not inside the first case's time budget
 

@@ -27,9 +27,9 @@ from ssm_vla.interface import CAMERA_NAMES, DRIVER, DRIVER_JOINT_NAMES, STACK, J
     joint_positions
 
 from ssm_vla_msgs.msg import ActionChunk
-from ssm_vla_policy import qos
-from ssm_vla_policy.faults.command_monitor import CommandMonitor
-from ssm_vla_policy.node_runtime import to_seconds, to_time
+from ssm_vla_ros import qos
+from ssm_vla_policy.faults.command_monitor import CommandMonitor, unseen_commands
+from ssm_vla_ros.node_runtime import to_seconds, to_time
 
 PROXY_NAMESPACE = "fault_proxy"
 CHUNK_FAULT_RATE_HZ = 10.0  # bad chunks, as often as a policy replans
@@ -221,8 +221,7 @@ class FaultInjector:
     # -- the executor's output -------------------------------------------------------------------------
     def _on_command(self, msg: JointState, info: dict) -> None:
         stamp = to_seconds(msg.header.stamp) if msg.header.stamp.sec or msg.header.stamp.nanosec else None
-        # Each executor process's publisher numbers its messages from 1: a smaller number is a new executor.
         sequence = info.get("publication_sequence_number") or 0
-        lost = sequence - self._last_sequence - 1 if sequence > self._last_sequence > 0 else 0
+        lost, unseen = unseen_commands(sequence, self._last_sequence)
         self._last_sequence = sequence
-        self.monitor.add(time.monotonic(), msg.position, stamp, lost_before=lost)
+        self.monitor.add(time.monotonic(), msg.position, stamp, lost_before=lost, unseen_at_start=unseen)

@@ -377,6 +377,7 @@ def judge(scenario: Scenario, run: FaultRun, monitor: CommandMonitor) -> Scenari
     figures["peak_fraction_of_limit"] = {k: round(v, 3) for k, v in analysis.peak_ratio.items()}
     figures["holds_at_measured_arm"] = analysis.holds_at_measured
     figures["commands_lost_by_the_monitor"] = analysis.commands_lost
+    figures["commands_unseen_at_start"] = analysis.commands_unseen_at_start
     checks["within_limits"] = not analysis.violations
     notes.append("limits kept" if not analysis.violations else
                  f"{len(analysis.violations)} limit violation(s), first: {analysis.violations[0]} "

@@ -222,6 +222,9 @@ def run_soak(minutes: float, run_dir: Path, seed: int = 0, domain_id: int | None
         "peak_fraction_of_limit": {k: round(v, 3) for k, v in analysis.peak_ratio.items()},
         "executor_holds": state["holds"], "chunks_rejected": state["rejected"], "commands": len(monitor.times),
         "commands_lost_by_the_monitor": analysis.commands_lost,
+        # sent by a new executor process before the monitor's subscription matched it: its continuity is unjudged
+        "commands_unseen_at_start": analysis.commands_unseen_at_start,
+        "executor_lives_seen_late": analysis.late_starts,
         "node_exits": [e.describe().splitlines()[0] for e in exits], "error": state["error"],
         "resources": resources.summary(),
     }

@@ -32,8 +32,8 @@ from ssm_vla.interface import (
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import CameraFrame, Observation
 from ssm_vla_msgs.srv import SetInstruction
-from ssm_vla_policy import qos
-from ssm_vla_policy.node_runtime import (
+from ssm_vla_ros import qos
+from ssm_vla_ros.node_runtime import (
     ERROR,
     OK,
     WARN,

@@ -22,14 +22,15 @@ from ssm_vla.config import ConfigError
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
-from ssm_vla_policy import qos
-from ssm_vla_policy.execution.chunks import Chunk, chunk_from_message
+from ssm_vla_ros import qos
+from ssm_vla_ros.chunk_messages import Chunk, chunk_from_message
+from ssm_vla_ros.driver_commands import joint_command_fields
 from ssm_vla_policy.execution.control_loop import ControlLoop
 from ssm_vla_policy.execution.executor_core import ExecutorCore, State
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
 from ssm_vla_policy.execution.state_input import state_times
 from ssm_vla_policy.parameters import ExecutorParameters
-from ssm_vla_policy.node_runtime import (
+from ssm_vla_ros.node_runtime import (
     ERROR,
     OK,
     WARN,
@@ -42,7 +43,6 @@ from ssm_vla_policy.node_runtime import (
 )
 
 DESCRIPTION = "Piper trajectory executor: action chunks in, jerk-limited, safety-checked joint commands out."
-SPEED_PERCENT = 100.0  # the driver's MOVE J speed; targets are streamed densely, so full speed
 
 
 class ExecutorNode(Node):
@@ -219,8 +219,8 @@ class ExecutorNode(Node):
         self._log_transition(result)
         if result.command is None:
             return
-        command = JointState(name=list(DRIVER_JOINT_NAMES), position=[float(v) for v in result.command],
-                             velocity=[0.0] * 6 + [SPEED_PERCENT])
+        names, position, velocity = joint_command_fields(result.command)
+        command = JointState(name=names, position=position, velocity=velocity)
         command.header.stamp = stamp  # lock-step sims wait for a command stamped with their tick
         self._command_pub.publish(command)
         self._last_command = command

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ssm_vla_policy.node_runtime import OK, STALE, WARN, diagnostic_status
+from ssm_vla_ros.node_runtime import OK, STALE, WARN, diagnostic_status
 from ssm_vla_policy.stream_monitor import StreamHealth
 
 

@@ -35,13 +35,13 @@ from ssm_vla.interface import CAMERA_NAMES, STACK
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, LatentPlan, Observation, PolicyStatus, StageTiming
 from ssm_vla_msgs.srv import SetInstruction
-from ssm_vla_policy import qos
-from ssm_vla_policy.chunk_messages import chunk_message
+from ssm_vla_ros import qos
+from ssm_vla_ros.chunk_messages import chunk_message
 from ssm_vla_policy.parameters import PolicyParameters
 from ssm_vla_policy.inference.observations import ObservationError, frame_from_observation, stamp_ns
 from ssm_vla_policy.inference.schedule import LatencyWindow, NewestSlot, ReplanSchedule
 from ssm_vla_policy.inference.workspace import keep_in_workspace
-from ssm_vla_policy.node_runtime import (
+from ssm_vla_ros.node_runtime import (
     ERROR,
     OK,
     WARN,

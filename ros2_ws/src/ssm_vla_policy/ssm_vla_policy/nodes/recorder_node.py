@@ -31,7 +31,7 @@ from ssm_vla_msgs.srv import StartRecording, StopRecording
 
 from ssm_vla_policy.parameters import RecorderParameters
 from ssm_vla_policy.recorded_topics import CAMERA_TOPICS, KNOWN_TYPES
-from ssm_vla_policy.node_runtime import (
+from ssm_vla_ros.node_runtime import (
     ERROR,
     OK,
     DiagnosticsPublisher,

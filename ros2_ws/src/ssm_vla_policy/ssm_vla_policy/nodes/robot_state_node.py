@@ -16,8 +16,8 @@ from tf2_msgs.msg import TFMessage
 
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from ssm_vla.robot.transforms import FrameTransform, RobotTransforms
-from ssm_vla_policy import qos
-from ssm_vla_policy.node_runtime import (
+from ssm_vla_ros import qos
+from ssm_vla_ros.node_runtime import (
     OK,
     WARN,
     DiagnosticsPublisher,

@@ -1,4 +1,4 @@
-"""The conventions every subcommand follows.
+"""The conventions every `ssm-vla` subcommand follows, wherever it is registered from (the robot stack, the simulator).
 
 - `--json`: stdout carries exactly one JSON object; logs and progress go to stderr. C libraries
   that print on import (pybullet does) are caught too, because fd 1 itself is pointed at stderr.
@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import platform
@@ -49,12 +50,14 @@ json_stdout = stdout_to_stderr
 def require_simulator(command: str) -> None:
     """A one-line error (exit 2) for a command that needs the PyBullet stand-in when its package is absent: the
     robot package installs and runs without it."""
-    try:
-        import piper_sim_bridge  # noqa: F401 (only whether it is there)
+    try:  # whether it is there, without importing it (and PyBullet with it)
+        found = importlib.util.find_spec("piper_sim_bridge") is not None
+        problem = "" if found else "no module named 'piper_sim_bridge'"
     except ImportError as exc:
+        problem = str(exc)
+    if problem:
         raise CliError(f"`ssm-vla {command}` needs the simulator package piper_sim_bridge, which is not installed "
-                       f"({exc}): build it (`make setup`, or colcon build it into your workspace)",
-                       exit_code=2) from None
+                       f"({problem}): build it (`make setup`, or colcon build it into your workspace)", exit_code=2)
 
 
 def machine() -> dict[str, Any]:

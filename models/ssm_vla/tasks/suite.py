@@ -1,4 +1,4 @@
-"""The task suite as typed data, loaded from data/task_suite.yaml, and the task-chain rules.
+"""The task suite as typed data, loaded from task_suite.yaml (next to this file), and the task-chain rules.
 
 Tasks chain through symbolic facts (where the ball is, whether the drawer is open, ...): a task
 may start when its `requires` hold, and its `effects` say what holds afterwards. That is what
@@ -17,7 +17,7 @@ import yaml
 
 from ssm_vla.config import ConfigError, from_mapping
 
-SUITE_PATH = Path(__file__).with_name("data") / "task_suite.yaml"
+SUITE_PATH = Path(__file__).with_name("task_suite.yaml")
 
 
 @dataclass(frozen=True)

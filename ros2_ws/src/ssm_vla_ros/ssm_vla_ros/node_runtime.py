@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from ssm_vla.config import ConfigError, parameters_of
 from ssm_vla.interface import STACK
-from ssm_vla_policy import qos
+from ssm_vla_ros import qos
 
 # What a publish raises once SIGINT/SIGTERM has shut the context down. rclpy exports it nowhere public; this is
 # the name rclpy itself uses (not the private extension module).

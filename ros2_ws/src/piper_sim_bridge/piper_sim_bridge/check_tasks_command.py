@@ -1,4 +1,10 @@
-"""`ssm-vla check-tasks`: prove each task of the sim suite is solvable, with pictures."""
+"""`ssm-vla check-tasks`: prove each task of the sim suite is solvable, with pictures.
+
+The simulator's own command, registered with the `ssm-vla` tool through the `ssm_vla.cli` entry-point group
+(setup.py), the way ros2cli takes its verbs from the packages that provide them: the robot stack's CLI has no
+import of the simulator. Importing this module stays cheap (the tool loads it on every run); PyBullet comes in
+only when the command runs.
+"""
 
 from __future__ import annotations
 
@@ -8,15 +14,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
-from ssm_vla_policy.cli.output import CliError, CommandResult, require_simulator
+from ssm_vla.cli_output import CliError, CommandResult
+from ssm_vla.tasks.planning import plan_episode
+from ssm_vla.tasks.suite import load_suite
 
 
 def _sim():
-    require_simulator("check-tasks")
-    from piper_sim_bridge import episodes, scripted, task_suite, world
+    from piper_sim_bridge import scripted, world
 
-    return episodes, scripted, task_suite, world
+    return scripted, world
 
 
 def _save_images(result, directory: Path, task: str) -> list[Path]:
@@ -63,8 +69,8 @@ def _contact_sheet(rows: dict[str, dict], path: Path) -> Path:
 def _check_tasks(args: argparse.Namespace) -> CommandResult:
     from tqdm import tqdm
 
-    episodes, scripted, task_suite, world_module = _sim()
-    suite = task_suite.load_suite()
+    scripted, world_module = _sim()
+    suite = load_suite()
     try:
         suite.variant(args.variant)
         tasks = args.tasks.split(",") if args.tasks else list(suite.tasks)
@@ -87,7 +93,7 @@ def _check_tasks(args: argparse.Namespace) -> CommandResult:
         for task in tasks:
             solved = 0
             for episode in range(args.episodes_per_task):
-                spec = episodes.plan_episode(suite, [task], args.seed + episode, args.variant)
+                spec = plan_episode(suite, [task], args.seed + episode, args.variant)
                 capture = image_dir is not None and episode == 0
                 result = runner.run(spec, capture=capture)
                 solved += result.success
@@ -107,7 +113,7 @@ def _check_tasks(args: argparse.Namespace) -> CommandResult:
             "episodes_per_task": args.episodes_per_task, "tasks": rates, "failures": failures}
     try:
         if args.chains:
-            data["chains"] = _check_chains(runner, episodes, suite, args)
+            data["chains"] = _check_chains(runner, suite, args)
     finally:
         runner.world.close()
     lines = [f"variant {args.variant} ({data['split']}), {args.episodes_per_task} episode(s) per task:"]
@@ -128,13 +134,13 @@ def _check_tasks(args: argparse.Namespace) -> CommandResult:
     return CommandResult(data, "\n".join(lines), exit_code=1 if below else 0)
 
 
-def _check_chains(runner, episodes, suite, args: argparse.Namespace) -> dict:
+def _check_chains(runner, suite, args: argparse.Namespace) -> dict:
     """CALVIN's measure: the fraction of chains whose first k subtasks all succeeded, k = 1..length."""
     from tqdm import tqdm
 
     lengths = []
     for i in tqdm(range(args.chains), desc=f"chains {args.variant}", unit="chain", file=sys.stderr, mininterval=1.0):
-        result = runner.run(episodes.plan_episode(suite, [], args.seed + i, args.variant, chain_length=args.chain_length))
+        result = runner.run(plan_episode(suite, [], args.seed + i, args.variant, chain_length=args.chain_length))
         lengths.append(sum(result.done))  # subtasks are done in order: the count is the chain's reach
     return {
         "episodes": args.chains,
