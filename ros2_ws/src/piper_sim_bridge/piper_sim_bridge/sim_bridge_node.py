@@ -578,8 +578,15 @@ class SimBridgeNode(Node):
         self._barrier.reset()
         if self._thread.is_alive():
             self._thread.join(5.0)
-        with self._lock:
-            self._world.close()
+        # A sim thread still stuck under the lock must not keep the node from exiting (SIGINT must end it): the
+        # world then goes with the process.
+        if self._lock.acquire(timeout=2.0):
+            try:
+                self._world.close()
+            finally:
+                self._lock.release()
+        else:
+            self.get_logger().error("the sim loop did not stop within 7 s: exiting without closing the world")
 
     def destroy_node(self) -> None:
         self._stop_loop()
