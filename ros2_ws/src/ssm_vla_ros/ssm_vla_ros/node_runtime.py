@@ -13,7 +13,7 @@ from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
@@ -161,9 +161,13 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
 
     rclpy.init(args=args)
     node = None
+    # Made before the node: once the node is on the graph, a SIGINT (a test's, a launch file's) must not land in the
+    # executor's constructor, which leaves a half-made executor whose __del__ prints a traceback.
+    executor = SingleThreadedExecutor()
     try:
         node = node_factory()
-        rclpy.spin(node)
+        executor.add_node(node)
+        executor.spin()
     except NodeConfigError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
@@ -176,6 +180,7 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
         if rclpy.ok():
             raise
     finally:
+        executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
