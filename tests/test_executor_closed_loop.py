@@ -12,8 +12,6 @@ import pytest
 from bridge_helpers import stamp_of, start_bridge
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from ssm_vla.tasks.planning import plan_episode
-from ssm_vla.tasks.suite import load_suite
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -22,11 +20,13 @@ from sensor_msgs.msg import JointState
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics, top_down_rotation
+from ssm_vla.tasks.planning import plan_episode
+from ssm_vla.tasks.suite import load_suite
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.ament import find_executable
-from ssm_vla_ros.chunk_messages import chunk_message
 from ssm_vla_policy.execution.reference_motions import HORIZON, PERIOD_S, REPLAN_S, SQUARE_DURATION_S, SquareFollower
 from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
+from ssm_vla_ros.chunk_messages import chunk_message
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 

@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 
 from piper_sim_bridge.episodes import EpisodeRun
-from ssm_vla.tasks.planning import plan_episode
 from piper_sim_bridge.expert_policy import FAILED, FINISHED, RUNNING, ExpertPolicy
 from piper_sim_bridge.experts import Expert
-from ssm_vla.tasks.suite import load_suite
-from piper_sim_bridge.world import JointTarget, PiperWorld
+from piper_sim_bridge.world import PiperWorld
 from ssm_vla.action_space import get_action_space, tcp_poses
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics
+from ssm_vla.tasks.planning import plan_episode
+from ssm_vla.tasks.suite import load_suite
+from ssm_vla_ros.driver_commands import JointTarget
 
 HORIZON, PERIOD_TICKS = 10, 20
 

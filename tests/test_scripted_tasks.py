@@ -5,11 +5,11 @@ from __future__ import annotations
 import pytest
 
 from piper_sim_bridge.episodes import EpisodeRun
-from ssm_vla.tasks.planning import plan_episode
 from piper_sim_bridge.scripted import ScriptedRunner
-from ssm_vla.tasks.suite import load_suite
-from piper_sim_bridge.world import JointTarget
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
+from ssm_vla.tasks.planning import plan_episode
+from ssm_vla.tasks.suite import load_suite
+from ssm_vla_ros.driver_commands import JointTarget
 
 SUITE = load_suite()
 # One training variant and the held-out one, each with its own seed.

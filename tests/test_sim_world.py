@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from piper_sim_bridge.scene import build_scene
-from ssm_vla.tasks.suite import load_suite
-from piper_sim_bridge.world import CameraConfig, JointTarget, PiperWorld, p
+from piper_sim_bridge.world import CameraConfig, PiperWorld, p
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
+from ssm_vla.tasks.suite import load_suite
+from ssm_vla_ros.driver_commands import JointTarget
 
 HOME = np.array(HOME_ARM_POSITIONS)
 # Every joint moves, all within limits.

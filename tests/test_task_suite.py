@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from piper_sim_bridge.episodes import EpisodeRun
-from ssm_vla.tasks.planning import plan_episode
-from ssm_vla.tasks.suite import load_suite
 from piper_sim_bridge.world import PiperWorld
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
+from ssm_vla.tasks.planning import plan_episode
+from ssm_vla.tasks.suite import load_suite
 
 SPEC_ARGS = (["put_ball_in_box"], 0, "A")
 

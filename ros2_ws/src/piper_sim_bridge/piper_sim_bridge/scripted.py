@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from piper_sim_bridge.episodes import EpisodeRun
-from ssm_vla.tasks.planning import EpisodeSpec
 from piper_sim_bridge.experts import Expert, ExpertFailure
-from ssm_vla.tasks.suite import TaskSuite
 from piper_sim_bridge.world import PiperWorld
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla.robot.kinematics import PiperKinematics
+from ssm_vla.tasks.planning import EpisodeSpec
+from ssm_vla.tasks.suite import TaskSuite
 from ssm_vla_ros.driver_commands import CommandRejected, JointTarget, parse_joint_command
 
 SETTLE_AFTER_S = 0.5  # let released objects come to rest before the last check

@@ -44,14 +44,14 @@ from piper_sim_bridge.driver_interface import (
     joint_state_fields,
 )
 from piper_sim_bridge.episodes import SETTLE_S, EpisodeRun
-from ssm_vla.tasks.planning import plan_episode
 from piper_sim_bridge.expert_responder import ExpertResponder
 from piper_sim_bridge.lockstep import STREAMS, StampBarrier
 from piper_sim_bridge.parameters import SimBridgeParameters
 from piper_sim_bridge.ros_conversions import episode_status, image_messages, pose_message
-from ssm_vla.tasks.suite import load_suite
 from piper_sim_bridge.world import DEFAULT_CAMERAS, CameraConfig, PiperWorld, RenderError
 from ssm_vla.interface import DRIVER, DRIVER_PERIOD_S, STACK, camera_topic
+from ssm_vla.tasks.planning import plan_episode
+from ssm_vla.tasks.suite import load_suite
 from ssm_vla_msgs.msg import ActionChunk, EpisodeStatus, PolicyStatus, SimStatus
 from ssm_vla_msgs.srv import ResetEpisode
 from ssm_vla_ros import qos

@@ -22,14 +22,14 @@ from ssm_vla.config import ConfigError
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
-from ssm_vla_ros import qos
-from ssm_vla_ros.chunk_messages import Chunk, chunk_from_message
-from ssm_vla_ros.driver_commands import joint_command_fields
 from ssm_vla_policy.execution.control_loop import ControlLoop
 from ssm_vla_policy.execution.executor_core import ExecutorCore, State
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
 from ssm_vla_policy.execution.state_input import state_times
 from ssm_vla_policy.parameters import ExecutorParameters
+from ssm_vla_ros import qos
+from ssm_vla_ros.chunk_messages import Chunk, chunk_from_message
+from ssm_vla_ros.driver_commands import joint_command_fields
 from ssm_vla_ros.node_runtime import (
     ERROR,
     OK,
