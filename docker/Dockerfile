@@ -79,7 +79,7 @@ RUN source /opt/ros/jazzy/setup.bash \
 # through apt's sensor_msgs C code (built against Ubuntu's numpy 1.x) under the pinned numpy 2; and
 # --show-args loads the launch file under /usr/bin/python3, as `ros2 launch` will.
 RUN source /ws/install/setup.bash \
- && ros2 run ssm_vla_policy ssm-vla doctor \
+ && ssm-vla doctor \
  && python3 -c 'from rclpy.serialization import serialize_message as s, deserialize_message as d; \
 from ssm_vla_msgs.msg import CameraFrame, Observation; \
 m = d(s(Observation(cameras=[CameraFrame(name="scene")])), Observation); \

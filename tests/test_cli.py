@@ -58,7 +58,7 @@ def test_unknown_subcommand_is_a_usage_error():
 
 
 def test_json_mode_keeps_c_level_prints_off_stdout(capfd):
-    from ssm_vla.cli_output import json_stdout, write_json
+    from ssm_vla.cli.output import json_stdout, write_json
 
     with json_stdout() as out:
         os.write(1, b"a C library printing on fd 1\n")

@@ -62,3 +62,8 @@ def test_a_package_does_not_list_the_packages_above_it_as_dependencies(package):
     manifest = ET.parse(WORKSPACE / package / "package.xml").getroot()
     listed = {e.text.strip() for tag in DEPEND_TAGS for e in manifest.iter(tag)}
     assert listed & LAYERS[package] == set()
+
+
+def test_the_ros_free_library_imports_no_ros_package():
+    library = Path(__file__).resolve().parents[1] / "models" / "ssm_vla"
+    assert imported_top_level(library) & ros_packages() == set()

@@ -16,7 +16,7 @@ class NoSimulator:
         if name.split(".")[0] == "piper_sim_bridge":
             raise ModuleNotFoundError(f"No module named {name!r}", name=name)
 sys.meta_path.insert(0, NoSimulator())
-from ssm_vla_policy.cli.main import main
+from ssm_vla.cli.main import main
 sys.exit(main(sys.argv[1:]))
 """
 

@@ -22,6 +22,6 @@ setup(
         # its nodes' parameters, for `ssm-vla graph --params` (which cannot import the sim: it sits above)
         "ssm_vla.node_parameters": ["piper_sim_bridge = piper_sim_bridge.parameters:NODE_PARAMETERS"],
         # its own `ssm-vla` subcommands (name = module with register(subparsers, common)): see cli/main.py
-        "ssm_vla.cli": ["check-tasks = piper_sim_bridge.check_tasks_command"],
+        "ssm_vla.cli": ["check-tasks = piper_sim_bridge.check_tasks_command:register"],
     },
 )

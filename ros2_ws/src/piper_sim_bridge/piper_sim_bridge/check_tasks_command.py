@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from ssm_vla.cli_output import CliError, CommandResult
+from ssm_vla.cli.output import CliError, CommandResult
 from ssm_vla.tasks.planning import plan_episode
 from ssm_vla.tasks.suite import load_suite
 

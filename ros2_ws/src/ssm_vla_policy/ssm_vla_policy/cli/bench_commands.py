@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-from ssm_vla.cli_output import CommandResult, machine
+from ssm_vla.cli.output import CommandResult, machine
 
 TARGETS = {
     "sim": "the PyBullet bridge: lock-step real-time factor, camera and joint-state rates, command latency",

@@ -11,7 +11,7 @@ import sys
 import time
 
 from ssm_vla_policy.cli.bench_sim import bridge
-from ssm_vla.cli_output import CliError
+from ssm_vla.cli.output import CliError
 
 def _percentiles_ms(seconds: list[float]) -> tuple[float, float, float]:
     import numpy as np

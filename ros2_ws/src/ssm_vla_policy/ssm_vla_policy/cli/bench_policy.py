@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ssm_vla.cli_output import CliError, CommandResult, machine
+from ssm_vla.cli.output import CliError, CommandResult, machine
 
 def bench_policy_command(args: argparse.Namespace) -> CommandResult:
     from ssm_vla.vla.bench import bench_policy

@@ -110,7 +110,7 @@ class _Services:
         self.types = (StartRecording, StopRecording)
 
     def call(self, client, request, timeout_s: float = 30.0):
-        from ssm_vla.cli_output import CliError
+        from ssm_vla.cli.output import CliError
 
         deadline = time.monotonic() + timeout_s
         while not client.service_is_ready():
@@ -135,7 +135,7 @@ class _Services:
 def _episode(services: _Services, recorder: subprocess.Popen, size: tuple[int, int], duration_s: float,
              log_dir: str, label: str) -> dict:
     from ssm_vla.data import open_episode
-    from ssm_vla.cli_output import CliError
+    from ssm_vla.cli.output import CliError
 
     start_type, stop_type = services.types
     log = open(Path(log_dir) / f"publisher_{label}.log", "w")  # noqa: SIM115 (the child writes it)
@@ -182,7 +182,7 @@ def _episode(services: _Services, recorder: subprocess.Popen, size: tuple[int, i
 
 def run(args: argparse.Namespace) -> dict:
     from ssm_vla_policy.ament import find_executable
-    from ssm_vla.cli_output import CliError
+    from ssm_vla.cli.output import CliError
     from ssm_vla_policy.transport import use_large_message_profile
 
     profile = use_large_message_profile()  # before any participant exists, here or in the children

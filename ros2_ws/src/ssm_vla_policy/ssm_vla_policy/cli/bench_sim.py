@@ -12,7 +12,7 @@ import sys
 import time
 
 from ssm_vla.interface import STACK
-from ssm_vla.cli_output import CliError, require_simulator
+from ssm_vla.cli.output import CliError, require_simulator
 
 class _BridgeProbe:
     """Runs a sim_bridge process and watches it from a node of our own."""

@@ -198,7 +198,7 @@ def _run(shm: bool, duration_s: float, log_dir: str) -> dict:
 
 def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> dict:
     from ssm_vla_policy.ament import find_executable
-    from ssm_vla.cli_output import CliError
+    from ssm_vla.cli.output import CliError
     from ssm_vla_policy.transport import PROFILE_VARIABLES, large_message_profile
 
     for name in PROFILE_VARIABLES:

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from ssm_vla.action_space import ACTION_SPACES, DEFAULT_ACTION_SPACE
-from ssm_vla.cli_output import CliError, CommandResult, require_simulator
+from ssm_vla.cli.output import CliError, CommandResult, require_simulator
 from ssm_vla_policy.graph import GraphOptions, build_graph
 
 EXPERT_PERIOD_S = 0.1  # the expert answers every camera frame (10 Hz), like a 10 Hz policy

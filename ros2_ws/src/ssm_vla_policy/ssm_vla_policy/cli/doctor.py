@@ -10,7 +10,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
-from ssm_vla.cli_output import CommandResult, stdout_to_stderr
+from ssm_vla.cli.output import CommandResult, stdout_to_stderr
 
 SETUP_FIX = "run `make setup` in the repository (or `pip install -r requirements.txt -c constraints.txt` in your venv)"
 

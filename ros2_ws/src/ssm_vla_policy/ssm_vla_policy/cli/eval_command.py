@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from ssm_vla.cli_output import CliError, CommandResult, require_simulator
+from ssm_vla.cli.output import CliError, CommandResult, require_simulator
 from ssm_vla_policy.graph import GraphOptions, build_graph
 
 DEFAULT_SEED = 100_000  # far from every collection seed (A: 0.., B: 1000.., C: 2000..): no start seen in training

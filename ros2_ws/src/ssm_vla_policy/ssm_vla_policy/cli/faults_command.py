@@ -9,7 +9,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ssm_vla.cli_output import CliError, CommandResult, require_simulator
+from ssm_vla.cli.output import CliError, CommandResult, require_simulator
 
 
 def _selected(args: argparse.Namespace):

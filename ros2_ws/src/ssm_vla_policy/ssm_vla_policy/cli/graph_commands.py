@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from ssm_vla.config import to_mapping
-from ssm_vla.cli_output import CliError, CommandResult
+from ssm_vla.cli.output import CliError, CommandResult
 from ssm_vla_policy.graph import PROFILES, Graph, GraphOptions, build_graph
 
 
@@ -155,7 +155,7 @@ def _demo_handler(args: argparse.Namespace) -> CommandResult:
     return CommandResult(data, "\n".join(lines), exit_code=0 if ok else 1)
 
 
-def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
+def register_graph(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     graph = subparsers.add_parser("graph", parents=[common], help="print the node graph a profile starts",
                                   description="Print nodes, parameters and remappings of a graph profile.")
     _add_graph_options(graph)
@@ -164,6 +164,8 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                             "markdown table docs/PARAMETERS.md holds")
     graph.set_defaults(handler=_graph_handler)
 
+
+def register_launch(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     launch = subparsers.add_parser(
         "launch", parents=[common], help="start a node graph as supervised processes (Ctrl-C stops it)",
         description="Start a node graph as supervised processes: the pip venv's `ros2 launch`. "
@@ -174,6 +176,8 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     launch.add_argument("--run-dir", default="", help="where parameters and per-node logs go (default: a temp dir)")
     launch.set_defaults(handler=_launch_handler)
 
+
+def register_demo(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     from ssm_vla.vla.pretrained import DEFAULT_POLICY
 
     demo = subparsers.add_parser(

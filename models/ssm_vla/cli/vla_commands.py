@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 
-from ssm_vla.cli_output import CommandResult, reported
-from ssm_vla_policy.cli.run_arguments import add_train_command, reporting_rank, resolved_configs, run_report
+from ssm_vla.cli.output import CommandResult, reported
+from ssm_vla.cli.run_arguments import add_train_command, reporting_rank, resolved_configs, run_report
 
 
 def _input_errors():

@@ -1,32 +1,22 @@
-"""`ssm-vla`: entry point and dispatch. Subcommands live in modules of their own: this package's, and those other
-packages register in the `ssm_vla.cli` entry-point group (name: the command; value: a module with
-`register(subparsers, common)`), as the simulator does for `check-tasks`. A registered module that does not import
-(its package half-installed, or hidden) still gets its command, which says so in one line."""
+"""`ssm-vla`: entry point and dispatch. The commands that need no ROS (dataset, train, lam, vla) are built in; every
+other command is registered by its package in the `ssm_vla.cli` entry-point group (name: the command; value: a
+function `register(subparsers, common)` that adds exactly that command), the way ros2cli takes its verbs: the robot
+stack (ssm_vla_policy) adds doctor, graph, launch, demo, bench, collect, eval and faults, the simulator
+check-tasks. So a pip install of ssm-vla-models alone has a working `ssm-vla` for data and training, and a
+registered command whose package does not import (half-installed, or hidden) still appears and says so in one
+line."""
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import importlib.metadata
 import sys
 from collections.abc import Sequence
 
-from ssm_vla_policy.cli import (
-    bench_commands,
-    collect_command,
-    dataset_commands,
-    doctor,
-    eval_command,
-    faults_command,
-    graph_commands,
-    lam_commands,
-    train_commands,
-    vla_commands,
-)
-from ssm_vla.cli_output import CliError, CommandResult, json_stdout, write_json
+from ssm_vla.cli import dataset_commands, lam_commands, train_commands, vla_commands
+from ssm_vla.cli.output import CliError, CommandResult, json_stdout, write_json
 
-_MODULES = (doctor, graph_commands, bench_commands, collect_command, dataset_commands, train_commands,
-            lam_commands, vla_commands, eval_command, faults_command)
+_BUILT_IN = (dataset_commands, train_commands, lam_commands, vla_commands)
 PLUGIN_GROUP = "ssm_vla.cli"
 
 
@@ -40,20 +30,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="SSM-VLA on the AgileX Piper: set-up checks, the node graph, demo, data, training, evaluation.",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in _MODULES:
+    for module in _BUILT_IN:
         module.register(subparsers, common)
     for entry in sorted(importlib.metadata.entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
         try:
-            module = importlib.import_module(entry.value)
+            register = entry.load()
         except ImportError as exc:
             _register_unavailable(subparsers, entry, exc)
         else:
-            module.register(subparsers, common)
+            register(subparsers, common)
     return parser
 
 
 def _register_unavailable(subparsers: argparse._SubParsersAction, entry, exc: ImportError) -> None:
-    package = entry.value.split(".")[0]
+    package = entry.module.split(".")[0]
     reason = (f"`ssm-vla {entry.name}` needs the package {package}, which does not import ({exc}): build it "
               "(`make setup`, or colcon build it into your workspace)")
 

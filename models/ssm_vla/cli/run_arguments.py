@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-from ssm_vla.cli_output import CliError
+from ssm_vla.cli.output import CliError
 
 
 def add_train_command(models: argparse._SubParsersAction, common: argparse.ArgumentParser, name: str, *,

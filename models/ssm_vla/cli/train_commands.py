@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ssm_vla_policy.cli import lam_commands, vla_commands
+from ssm_vla.cli import lam_commands, vla_commands
 
 
 def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:

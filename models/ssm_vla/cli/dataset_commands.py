@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ssm_vla.action_space import ACTION_SPACES, DEFAULT_ACTION_SPACE
-from ssm_vla.cli_output import CliError, CommandResult
+from ssm_vla.cli.output import CliError, CommandResult
 
 
 def _build(args: argparse.Namespace) -> CommandResult:
