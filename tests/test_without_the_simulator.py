@@ -27,7 +27,7 @@ def _without_simulator(*args: str, tmp_path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("args", [("doctor",), ("graph", "--profile", "robot"), ("dataset", "--help"),
-                                  ("train", "--help")])
+                                  ("train", "--help"), ("launch", "--profile", "robot", "--duration", "3")])
 def test_what_a_robot_needs_works_without_the_simulator(args, tmp_path):
     done = _without_simulator(*args, tmp_path=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
