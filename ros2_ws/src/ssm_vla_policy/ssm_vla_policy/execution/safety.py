@@ -422,15 +422,17 @@ class SafetyLayer:
             return False
         if not q.shape == before.shape == before2.shape == self._band_low.shape or tcp.shape != (3,):
             return False  # the per-rule checks raise the error that names the shape
-        step = np.abs(q - before)
-        return bool(
-            np.all((self._band_low <= q) & (q <= self._band_high))
-            and 0.0 <= gripper <= self.description.gripper_max_opening
-            and np.all(step <= self._speed_limit * dt)
-            and np.all(step <= self.config.max_step_rad)
-            and np.all(np.abs(q - 2.0 * before + before2) <= FIRMWARE_MAX_JOINT_ACCELERATION * dt**2)
-            and np.all((self._box_low <= tcp) & (tcp <= self._box_high))
-        )
+        if not 0.0 <= gripper <= self.description.gripper_max_opening:
+            return False
+        # One margin per bound, all in one array: a - b >= 0 exactly when a >= b (IEEE subtraction keeps the sign),
+        # and a NaN anywhere makes the minimum NaN, which is not >= 0. One reduction instead of a dozen.
+        margins = np.concatenate((
+            q - self._band_low, self._band_high - q,
+            np.minimum(self._speed_limit * dt, self.config.max_step_rad) - np.abs(q - before),
+            FIRMWARE_MAX_JOINT_ACCELERATION * dt**2 - np.abs(q - 2.0 * before + before2),
+            tcp - self._box_low, self._box_high - tcp,
+        ))
+        return bool(margins.min() >= 0.0)
 
     def check_each_rule(self, previous_q2, previous_q, q, gripper: float, dt: float, tcp_position,
                         flagged: Sequence[int] = ()) -> list[Violation]:

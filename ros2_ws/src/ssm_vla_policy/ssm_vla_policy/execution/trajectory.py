@@ -12,7 +12,9 @@ Joint position limits are not enforced here (the safety layer clamps targets bef
 
 from __future__ import annotations
 
+import functools
 import math
+import statistics
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +60,10 @@ def _local_derivatives(times: np.ndarray, points: np.ndarray, half_window: int) 
     the ends, never under three). A point-wise finite difference turns a row-to-row jitter of sigma into an
     acceleration jitter of about sigma / h^2 (2.5 rad/s^2 for 1 mrad at 50 Hz), which no jerk-limited
     arm could honour.
+
+    The fit is linear in the points, and a policy's chunk rows are evenly spaced: then the fit is two fixed
+    count x count matrices, made once per (count, window, spacing), and this costs two small products instead of
+    a batched solve (about 100 us, a quarter of the control cycle that takes a new chunk).
     """
     count = len(times)
     if count < 2:
@@ -66,6 +72,29 @@ def _local_derivatives(times: np.ndarray, points: np.ndarray, half_window: int) 
         slope = (points[1] - points[0]) / (times[1] - times[0])
         return np.array([slope, slope]), np.zeros_like(points)
     half = max(1, half_window)
+    steps = np.diff(times)
+    spacing = float(steps[0])
+    if spacing > 0.0 and float(np.abs(steps - spacing).max()) <= _UNIFORM_SPACING * spacing:
+        velocity, acceleration = _even_spacing_operators(count, half, round(spacing, 12))
+        return velocity @ points, acceleration @ points
+    return _fitted_derivatives(times, points, half)
+
+
+# Rows whose spacings agree to this fraction count as evenly spaced (chunk stamps carry float round-off).
+_UNIFORM_SPACING = 1e-9
+
+
+@functools.lru_cache(maxsize=64)
+def _even_spacing_operators(count: int, half: int, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+    """The matrices that map evenly spaced rows to their fitted velocity and acceleration (read-only)."""
+    velocity, acceleration = _fitted_derivatives(np.arange(count) * spacing, np.eye(count), half)
+    velocity.flags.writeable = acceleration.flags.writeable = False
+    return velocity, acceleration
+
+
+def _fitted_derivatives(times: np.ndarray, points: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
+    """The quadratic fits themselves, one small least-squares system per row (any spacing, count >= 3)."""
+    count = len(times)
     rows = np.arange(count)
     lo = np.clip(rows - half, 0, count - 3)
     hi = np.clip(rows + half, 2, count - 1)
@@ -376,7 +405,7 @@ class StreamingTrajectory:
         would need the jerk to swing the acceleration to and fro within each waypoint period, which the
         jerk limit cannot do, and the arm would lag behind a curving chunk.
         """
-        spacing = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+        spacing = statistics.median(np.diff(times).tolist()) if len(times) > 1 else 1.0  # np.median: 20 us
         half_window = max(1, round(SMOOTHING_HALF_WINDOW_S / spacing))
         velocity, acceleration = _local_derivatives(times, points, half_window)
         velocity[-1] = acceleration[-1] = 0.0  # arrive at rest on the last waypoint: never overshoot it
