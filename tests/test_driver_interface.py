@@ -81,9 +81,16 @@ def test_a_bad_command_is_rejected_whole_with_its_reason(names, positions, veloc
 
 def test_joint_states_carry_seven_positions_six_velocities_and_seven_efforts_as_the_driver_does():
     state = RobotState(np.arange(6.0), np.ones(6), np.full(6, 2.0), 0.04, 0.0, 1.5)
-    names, position, velocity, effort = joint_state_fields(state)
+    names, position, velocity, effort = joint_state_fields(state, DESCRIPTION.gripper_max_opening)
     assert names == NAMES and position == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 0.04]
     assert len(velocity) == 6 and effort == [2.0] * 6 + [1.5]
+
+
+@pytest.mark.parametrize("pushed", [0.0905, -0.004])
+def test_the_gripper_reads_within_its_stroke_when_contact_pushes_the_sim_fingers_past_it(pushed):
+    state = RobotState(np.zeros(6), np.zeros(6), np.zeros(6), pushed, 0.0, 0.0)
+    opening = joint_state_fields(state, DESCRIPTION.gripper_max_opening)[1][6]
+    assert opening == min(max(pushed, 0.0), DESCRIPTION.gripper_max_opening)
 
 
 
@@ -141,7 +148,7 @@ def test_a_bad_fault_parameter_is_refused_by_name(name, value):
 
 
 def _state_fields():
-    return joint_state_fields(_resting(HOME_ARM_POSITIONS))
+    return joint_state_fields(_resting(HOME_ARM_POSITIONS), DESCRIPTION.gripper_max_opening)
 
 
 def test_without_a_joint_state_fault_the_state_is_published_as_measured():

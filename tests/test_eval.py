@@ -217,3 +217,64 @@ def test_sigint_stops_an_evaluation_with_graphs_side_by_side_and_keeps_the_finis
     kept = (out / "chains.jsonl").read_text().splitlines()
     assert 1 <= len(kept) < 8
     assert _processes_naming(str(out)) == []  # both graphs' nodes are gone
+
+
+def test_a_stalled_subtask_fails_and_is_counted_apart_from_the_time_limit():
+    stalled = ChainResult(1, ("open_drawer",), [SubtaskResult("open_drawer", "open it", False, 3.2, stalled=True)])
+    report = summary([stalled, chain(2, [False])], chain_length=1)
+    assert report["stalled_subtasks"] == 1 and report["avg_len"] == 0.0
+
+
+@pytest.mark.ros
+def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_chain_runs(tmp_path, ros_node):
+    # The bridge stops publishing joint states mid-episode: the executor then sends nothing, and lock-step sim time
+    # cannot move on. The harness must not wait out its wall limit: the subtask fails as stalled, the fault is
+    # cleared, and the next chain's reset gets the graph going again.
+    import threading
+
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from ssm_vla.interface import STACK
+    from ssm_vla_msgs.msg import EpisodeStatus
+    from ssm_vla_policy.evaluation import EvalLimits, run_chains_on_graph
+    from ssm_vla_policy.graph import GraphOptions, build_graph
+    from ssm_vla_ros import qos
+
+    graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", expert_policy=True,
+                                     instruction_from_episode=True, robot_model=False))
+    chains = plan_chains(2, 1, "A", 7, ["put_ball_in_box"])
+    setter = ros_node.create_client(SetParameters, "/piper_sim_bridge/set_parameters")
+    spinner = SingleThreadedExecutor(context=ros_node.context)
+    spinner.add_node(ros_node)
+    elapsed, stalled, failures = [0.0], threading.Event(), []
+    ros_node.create_subscription(EpisodeStatus, STACK.episode_status,
+                                 lambda m: elapsed.__setitem__(0, float(m.elapsed_s)), qos.STATUS)
+
+    def set_fault(value: str) -> None:
+        future = setter.call_async(SetParameters.Request(
+            parameters=[Parameter("fault_joint_states", value=value).to_parameter_msg()]))
+        spinner.spin_until_future_complete(future, timeout_sec=20.0)
+        assert future.result() is not None and future.result().results[0].successful
+
+    def inject() -> None:
+        try:
+            while elapsed[0] < 1.0 and not stalled.is_set():
+                spinner.spin_once(timeout_sec=0.05)
+            set_fault("drop")
+            stalled.wait(120.0)
+            set_fault("")
+        except Exception as exc:  # reported by the assertion below
+            failures.append(repr(exc))
+
+    injector = threading.Thread(target=inject, daemon=True)
+    injector.start()
+    run = run_chains_on_graph(graph, chains, tmp_path / "run", limits=EvalLimits(sim_s_per_subtask=20.0,
+                                                                                 stall_wall_s=5.0),
+                              policy=False, on_subtask=lambda _, sub, __: sub.stalled and stalled.set())
+    injector.join(30.0)
+    spinner.shutdown()
+    assert failures == [] and run.error is None, (failures, run.error)
+    first, second = run.chains
+    assert first.subtasks[0].stalled and not first.subtasks[0].success
+    assert second.subtasks[0].success and not second.subtasks[0].stalled

@@ -16,12 +16,18 @@ from ssm_vla.robot.description import RobotDescription
 from ssm_vla_ros.driver_commands import JointTarget
 
 
-def joint_state_fields(state: RobotState) -> tuple[list[str], list[float], list[float], list[float]]:
+def joint_state_fields(state: RobotState, max_opening: float) -> tuple[list[str], list[float], list[float], list[float]]:
     """names, position, velocity, effort as the driver's joint_states_single carries them (7, 6, 7 entries:
-    the 7th effort is the gripper's)."""
+    the 7th effort is the gripper's).
+
+    `max_opening`: the gripper's stroke. The opening is reported within [0, max_opening], as the gripper's encoder
+    reads it: Bullet's finger limits are constraints that contact can push through (an object pressed between the
+    fingers spread them to 0.0905 m of a 0.07 m stroke in an evaluation), and the executor rightly refuses a
+    reading that far out as not of this arm, after which a lock-step run stalled."""
+    opening = min(max(float(state.gripper_opening), 0.0), max_opening)
     return (
         list(DRIVER_JOINT_NAMES),
-        [*map(float, state.arm_positions), float(state.gripper_opening)],
+        [*map(float, state.arm_positions), opening],
         [float(v) for v in state.arm_velocities],
         [*map(float, state.arm_efforts), float(state.gripper_effort)],
     )

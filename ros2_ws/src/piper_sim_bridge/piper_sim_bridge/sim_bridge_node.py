@@ -217,9 +217,10 @@ class SimBridgeNode(Node):
         # A policy that replans every few frames passes over the others, and says so in its status.
         self.create_subscription(PolicyStatus, STACK.policy_status, self._on_policy_status, qos.STATUS)
         self.create_service(ResetEpisode, STACK.reset_episode_service, self._on_reset)
-        self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
+        # Both status streams on one 1 Hz timer, and both at once when the expert's state changes (_report).
+        self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics, period_s=None)
         self._sim_status_pub = self.create_publisher(SimStatus, STACK.sim_status, qos.STATUS)
-        self.create_timer(1.0, self._publish_sim_status)
+        self.create_timer(1.0, self._report)
         self._expert = ExpertResponder(self, self._lock, CONTROL_HZ, self._report, p.expert_action_space,
                                        p.expert_horizon, p.expert_period_s) if expert else None
 
@@ -486,7 +487,7 @@ class SimBridgeNode(Node):
     def _publish_state(self, now_s: float, frame: bool) -> None:
         t = to_time(now_s)
         robot = self._world.robot_state()
-        names, position, velocity, effort = joint_state_fields(robot)
+        names, position, velocity, effort = joint_state_fields(robot, self._world.description.gripper_max_opening)
         state = JointState(name=names, position=position, velocity=velocity, effort=effort)
         state.header.stamp = t
         published = state  # what joint_states_single carries: the state, unless a test injects a fault into it
@@ -536,7 +537,7 @@ class SimBridgeNode(Node):
 
     # -- health ----------------------------------------------------------------------------------
     def _report(self) -> None:
-        """Both status streams at once (the expert's state changed)."""
+        """Both status streams at once: every second, and when the expert's state changes."""
         self._publish_sim_status()
         self._diagnostics.publish()
 

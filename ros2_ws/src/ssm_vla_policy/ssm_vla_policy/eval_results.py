@@ -19,6 +19,7 @@ class SubtaskResult:
     instruction: str
     success: bool
     sim_s: float  # sim time from the subtask's start to its success (or to the time limit)
+    stalled: bool = False  # failed because sim time stopped moving (the graph stopped answering), not the time limit
 
 
 @dataclass
@@ -71,6 +72,7 @@ def per_task(chains: Sequence[ChainResult]) -> dict[str, dict]:
 
 def summary(chains: Sequence[ChainResult], chain_length: int) -> dict:
     return {"chains": len(chains), "chain_length": chain_length,
+            "stalled_subtasks": sum(s.stalled for c in chains for s in c.subtasks),
             "avg_len": round(average_length(chains), 4),
             "success_after": [round(r, 4) for r in success_after(chains, chain_length)],
             "per_task": per_task(chains)}

@@ -49,6 +49,10 @@ class PlannedChain:
 class EvalLimits:
     sim_s_per_subtask: float = 20.0  # the expert needs at most 9.3 s of sim time per subtask in chains
     wall_s_per_subtask: float = 300.0  # lock-step with a policy runs at about 0.5-1x real time on 2 cores
+    # Lock-step sim time moves on only when the graph answers each tick; a graph that stops answering (a node that
+    # deliberately sends nothing) would hold the chain, and every chain after it, until the wall limit above. After
+    # this long with no progress the subtask fails as stalled (reported apart) and the next chain's reset frees it.
+    stall_wall_s: float = 120.0
     service_timeout_s: float = 30.0
 
 
@@ -206,16 +210,29 @@ class Evaluator(GraphOperator):
         self._counting = True
         limit = self.limits.sim_s_per_subtask
         try:
-            current, subtask_start = 0, float(first.elapsed_s)
+            current, subtask_start, elapsed = 0, float(first.elapsed_s), float(first.elapsed_s)
+            progressed = time.monotonic()
             self._start_capture(first, subtask_start)
             while current < len(chain.tasks):
                 self.spin(0.05)
                 if self.stop.is_set():
                     raise KeyboardInterrupt
+                if time.monotonic() - progressed > self.limits.stall_wall_s:
+                    self.node.get_logger().error(
+                        f"chain seed {chain.seed}: sim time stuck at {elapsed:.3f} s of episode {episode} for "
+                        f"{self.limits.stall_wall_s:.0f} s of wall time: subtask {current + 1} fails as stalled "
+                        "(see the executor's and the bridge's logs)")
+                    sub = SubtaskResult(chain.tasks[current], chain.instructions[current], False,
+                                        round(elapsed - subtask_start, 3), stalled=True)
+                    result.subtasks.append(sub)
+                    on_subtask(sub, self._take_frames())
+                    break
                 while self.statuses and current < len(chain.tasks):  # each status in order: sim times exact
                     status = self.statuses.popleft()
                     if status.episode_id != episode:
                         continue
+                    if float(status.elapsed_s) > elapsed:
+                        elapsed, progressed = float(status.elapsed_s), time.monotonic()
                     spent = float(status.elapsed_s) - subtask_start
                     if spent > limit + 1e-9:  # the limit passed before (or as) the subtask was done
                         sub = SubtaskResult(chain.tasks[current], chain.instructions[current], False, limit)

@@ -129,13 +129,14 @@ def diagnostic_status(
 
 
 class DiagnosticsPublisher:
-    """Publishes the statuses a callback returns on /diagnostics at a fixed period."""
+    """Publishes the statuses a callback returns on /diagnostics at a fixed period (period_s None: only when
+    `publish()` is called, for a node that reports on a timer of its own)."""
 
-    def __init__(self, node: Node, collect: Callable[[], list[DiagnosticStatus]], period_s: float = 1.0):
+    def __init__(self, node: Node, collect: Callable[[], list[DiagnosticStatus]], period_s: float | None = 1.0):
         self._node = node
         self._collect = collect
         self._pub = node.create_publisher(DiagnosticArray, STACK.diagnostics, qos.STATUS)
-        self._timer = node.create_timer(period_s, self.publish)
+        self._timer = None if period_s is None else node.create_timer(period_s, self.publish)
 
     def publish(self) -> None:
         msg = DiagnosticArray(status=self._collect())

@@ -221,6 +221,9 @@ def _handler(args: argparse.Namespace) -> CommandResult:
              "  success after 1..k: " + ", ".join(f"{r:.2f}" for r in report["success_after"])]
     lines += [f"  {task:<28} {t['successes']}/{t['episodes']} ({t['success']:.2f})"
               for task, t in report["per_task"].items()]
+    if report["stalled_subtasks"]:
+        lines.append(f"  {report['stalled_subtasks']} subtask(s) failed because the graph stopped answering (stalled: "
+                     "sim time stuck; see the node logs)")
     if figures and figures.chunk_latency_ms:
         lines.append(f"  policy latency (observation -> chunk) p50 {report['latency_p50_ms']:.1f} ms, p99 "
                      f"{report['latency_p99_ms']:.1f} ms over {report['chunks']} chunks; executor holds for a late "
