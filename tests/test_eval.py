@@ -264,7 +264,7 @@ def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_
             set_fault("drop")
             stalled.wait(120.0)
             set_fault("")
-        except Exception as exc:  # reported by the assertion below
+        except (AssertionError, RuntimeError) as exc:  # reported by the assertion below
             failures.append(repr(exc))
 
     injector = threading.Thread(target=inject, daemon=True)

@@ -21,6 +21,17 @@ class ObjectStart:
 
 
 @dataclass(frozen=True)
+class PlannedEpisode:
+    """What an operator asks the sim to reset to: collect's episodes and eval's chains. The sim plans the rest of
+    the start (EpisodeSpec: placements, drawer) from these with plan_episode, the same way every time."""
+
+    tasks: tuple[str, ...]
+    seed: int
+    variant: str
+    instructions: tuple[str, ...]  # what the policy is told, one per subtask
+
+
+@dataclass(frozen=True)
 class EpisodeSpec:
     tasks: tuple[str, ...]
     seed: int

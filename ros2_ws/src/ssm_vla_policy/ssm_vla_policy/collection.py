@@ -17,18 +17,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from ssm_vla.interface import STACK
+from ssm_vla.tasks.planning import PlannedEpisode
 from ssm_vla_msgs.msg import SimStatus
 from ssm_vla_msgs.srv import StartRecording, StopRecording
 from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
 from ssm_vla_ros import qos
-
-
-@dataclass(frozen=True)
-class PlannedEpisode:
-    tasks: tuple[str, ...]
-    seed: int
-    variant: str
-    instructions: tuple[str, ...]
 
 
 @dataclass(frozen=True)

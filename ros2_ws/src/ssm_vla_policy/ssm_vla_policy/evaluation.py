@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ssm_vla.interface import STACK
+from ssm_vla.tasks.planning import PlannedEpisode
 from sensor_msgs.msg import Image
 from ssm_vla_msgs.msg import ActionChunk, LatentPlan, Observation, PolicyStatus
 from ssm_vla_ros import qos
@@ -38,14 +39,6 @@ SIM_COMMANDS = "sim_bridge: commands"  # diagnostics status saying whether the (
 
 
 @dataclass(frozen=True)
-class PlannedChain:
-    tasks: tuple[str, ...]
-    seed: int
-    variant: str
-    instructions: tuple[str, ...]  # what the policy is told, one per subtask
-
-
-@dataclass(frozen=True)
 class EvalLimits:
     sim_s_per_subtask: float = 20.0  # the expert needs at most 9.3 s of sim time per subtask in chains
     wall_s_per_subtask: float = 300.0  # lock-step with a policy runs at about 0.5-1x real time on 2 cores
@@ -57,7 +50,7 @@ class EvalLimits:
 
 
 def plan_chains(count: int, chain_length: int, variant: str, seed: int, tasks: Sequence[str] = (),
-                instructions: Mapping[str, Sequence[str]] | None = None) -> list[PlannedChain]:
+                instructions: Mapping[str, Sequence[str]] | None = None) -> list[PlannedEpisode]:
     """The chains to run. chain_length 1 with `tasks`: `count` episodes of each task (single-task rates).
     Otherwise `count` chains drawn with the suite's fact rules. Seeds count up from `seed`; `instructions`
     ({task: [phrasing, ...]}) replaces the suite's templates (one is drawn per subtask from the seed)."""
@@ -82,7 +75,7 @@ def plan_chains(count: int, chain_length: int, variant: str, seed: int, tasks: S
             rng = np.random.default_rng([seed + i, 7])
             said = [str(rng.choice(list(instructions[t]))) if t in instructions else s
                     for t, s in zip(spec.tasks, said)]
-        chains.append(PlannedChain(spec.tasks, seed + i, variant, tuple(said)))
+        chains.append(PlannedEpisode(spec.tasks, seed + i, variant, tuple(said)))
     return chains
 
 
@@ -196,7 +189,7 @@ class Evaluator(GraphOperator):
                 raise OperatorError(f"the arm was not enabled within {timeout_s:.0f} s (the executor's auto_enable)")
             self.spin(0.1)
 
-    def run(self, chain: PlannedChain,
+    def run(self, chain: PlannedEpisode,
             on_subtask: Callable[[SubtaskResult, list[RolloutFrame]], None] = lambda *_: None) -> ChainResult:
         """One chain; on_subtask(result, frames) after each subtask (frames: empty unless capturing)."""
         started = time.monotonic()
@@ -270,10 +263,10 @@ class GraphRun:
     nodes_seen: list[str]  # node names the operator saw on the graph
 
 
-def run_chains_on_graph(graph, chains: Sequence[PlannedChain], run_dir: Path, limits: EvalLimits | None = None,
+def run_chains_on_graph(graph, chains: Sequence[PlannedEpisode], run_dir: Path, limits: EvalLimits | None = None,
                         policy: bool = True, capture: bool = False,
                         on_chain: Callable[[ChainResult], None] = lambda _: None,
-                        on_subtask: Callable[[PlannedChain, SubtaskResult, list], None] = lambda *_: None,
+                        on_subtask: Callable[[PlannedEpisode, SubtaskResult, list], None] = lambda *_: None,
                         echo=None, domain_id: int | None = None,
                         on_supervisor: Callable[[Supervisor], None] = lambda _: None) -> GraphRun:
     """Start `graph` (supervised processes), run `chains` through it from an operator thread, stop it.
@@ -319,7 +312,7 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedChain], run_dir: Path, li
     return GraphRun(done, state["figures"], state.get("error"), supervisor.log_dir, state["nodes"])
 
 
-def run_chains_in_parallel(graph, chains: Sequence[PlannedChain], run_dir: Path, workers: int,
+def run_chains_in_parallel(graph, chains: Sequence[PlannedEpisode], run_dir: Path, workers: int,
                            **kwargs) -> list[GraphRun]:
     """`workers` graphs side by side, each on a ROS domain of its own, chain i on graph i % workers. Lock-step
     makes a chain's outcome independent of which graph ran it (and how fast)."""

@@ -21,7 +21,7 @@ def plan(tasks: list[str], episodes: int, variant: str, seed: int) -> list:
     from ssm_vla.tasks.planning import plan_episode
     from ssm_vla.tasks.suite import load_suite
 
-    from ssm_vla_policy.collection import PlannedEpisode
+    from ssm_vla.tasks.planning import PlannedEpisode
 
     suite = load_suite()
     planned = []
