@@ -84,7 +84,8 @@ class ExpertResponder:
             self._report()
 
     def sim_status_fields(self) -> dict:
-        """The expert_* fields of SimStatus."""
+        """The expert_* fields of SimStatus: the one account of the expert's state, which status() words for
+        /diagnostics."""
         policy = self._policy
         if policy is None:
             return {"expert_state": SimStatus.EXPERT_WAITING}
@@ -95,12 +96,13 @@ class ExpertResponder:
                 else ""}
 
     def status(self):
-        policy = self._policy
-        if policy is None:
+        fields = self.sim_status_fields()
+        state = fields["expert_state"]
+        if state == SimStatus.EXPERT_WAITING:
             return diagnostic_status(OK, DIAGNOSTIC_NAME, "waiting for the first episode")
-        values = {"episode": self._episode_id, "subtask": policy.subtask + 1, "chunks": self._answered,
-                  "action_space": self._space.name}
-        if policy.state == FAILED:
-            return diagnostic_status(ERROR, DIAGNOSTIC_NAME, f"failed: {policy.reason}", values)
-        message = "finished" if policy.state == FINISHED else "running"
+        values = {"episode": fields["expert_episode_id"], "subtask": fields["expert_subtask"],
+                  "chunks": fields["expert_chunks"], "action_space": self._space.name}
+        if state == SimStatus.EXPERT_FAILED:
+            return diagnostic_status(ERROR, DIAGNOSTIC_NAME, f"failed: {fields['expert_message']}", values)
+        message = "finished" if state == SimStatus.EXPERT_FINISHED else "running"
         return diagnostic_status(OK, DIAGNOSTIC_NAME, message, values)
