@@ -17,6 +17,7 @@ from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ssm_vla.interface import DRIVER
+from ssm_vla_policy.execution.control_loop import freeze_startup_objects
 from ssm_vla_ros import qos
 
 
@@ -26,6 +27,7 @@ def main(argv: list[str] | None = None) -> int:
     node = rclpy.create_node("ssm_vla_bench_driver_side")
     arrivals: list[float] = []
     node.create_subscription(JointState, DRIVER.joint_command, lambda _: arrivals.append(time.monotonic()), qos.DRIVER_FEEDBACK_BUFFERED)
+    freeze_startup_objects()  # as the executor does: a collection here would read as jitter of the stream
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -10,11 +10,24 @@ made up: the loop resumes from now and counts an overrun.
 
 from __future__ import annotations
 
+import gc
 import os
 import sys
 import threading
 import time
 from collections.abc import Callable
+
+
+def freeze_startup_objects() -> None:
+    """Collect once, then put everything the process holds after start-up out of the collector's reach.
+
+    Python's cyclic collector walks every tracked object of a generation: in the executor's process (rclpy, numpy,
+    Pinocchio, Ruckig) a full collection takes about 30 ms and a middle one about 1 ms on dev-2c, and either can land
+    inside a 5 ms control period. Frozen, the start-up objects are never walked again; collections see only what
+    was made since, which takes microseconds. Call it once, after the node is built and before the loop starts.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 class ControlLoop:

@@ -22,7 +22,7 @@ from ssm_vla.config import ConfigError
 from ssm_vla.interface import DRIVER, DRIVER_JOINT_NAMES, STACK, JointStateError, joint_positions
 from piper_msgs.msg import PiperStatusMsg
 from ssm_vla_msgs.msg import ActionChunk
-from ssm_vla_policy.execution.control_loop import ControlLoop
+from ssm_vla_policy.execution.control_loop import ControlLoop, freeze_startup_objects
 from ssm_vla_policy.execution.executor_core import ExecutorCore, State
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
 from ssm_vla_policy.execution.state_input import state_times
@@ -90,6 +90,7 @@ class ExecutorNode(Node):
         self._last = None
         self._logged_state = None
         if self._loop is not None:
+            freeze_startup_objects()
             self._loop.start()
         config = self._core.config
         self.get_logger().info(
