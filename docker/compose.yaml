@@ -55,7 +55,7 @@ services:
         fi
         ros2 run ssm_vla_policy camera_ingest &
         chrt -f 50 ros2 run ssm_vla_policy executor --ros-args -p cycle_trigger:=timer \
-          -p realtime_priority:=50 "$${remap[@]}" &
+          -p realtime_priority:=60 "$${remap[@]}" &
         wait -n
         status=$$?
         echo "robot: a node exited (status $$status), stopping the other" >&2

@@ -49,7 +49,8 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--trigger", choices=("timer", "joint_state"), default="timer",
                         help="executor: what runs its control cycle (default: its 200 Hz control thread)")
     parser.add_argument("--priority", type=int, default=50,
-                        help="executor: SCHED_FIFO priority of its control thread, 0 = normal (default 50)")
+                        help="executor: SCHED_FIFO priority its processes run at (chrt), its control thread 10 above; "
+                             "0 = normal (default 50)")
     parser.add_argument("--ckpt", help="policy: a trained VLA run instead of the presets (random weights)")
     parser.add_argument("--paper", action="store_true", help="policy: also the paper preset (CPU cost only)")
     parser.add_argument("--iterations", type=int, default=50, help="policy: timed decisions per policy (default 50)")

@@ -77,6 +77,11 @@ def bench_executor_in_process(out: dict) -> None:
     out["watchdog_note"] = "sim time, in-process: hold decided this long after the chunk timeout expired"
 
 
+# How far the executor's control thread sits above the SCHED_FIFO priority its processes run at (measured on dev-2c:
+# period p99 6.8-6.9 ms against 7.1-7.5 ms at equal priority).
+CONTROL_THREAD_ABOVE = 10
+
+
 def _realtime_prefix(priority: int) -> tuple[list[str], str]:
     """`chrt -f P` when the system lets us run real-time processes; else no prefix, and why."""
     if not priority:
@@ -118,11 +123,15 @@ def bench_executor_in_sim(args: argparse.Namespace, out: dict) -> None:
     listener_log = open(f"{log_dir}/driver_side.log", "w")  # noqa: SIM115 (as executor_log)
     listener = subprocess.Popen([*prefix, sys.executable, "-m", "ssm_vla_policy.cli.command_listener", listener_out],
                                 stdout=listener_log, stderr=subprocess.STDOUT)
+    # The control thread above the process's other real-time threads (DDS receive, the callbacks that plan chunks),
+    # as ros2_control puts its update loop: at equal SCHED_FIFO priority it waits for a core behind them.
+    loop_priority = min(args.priority + CONTROL_THREAD_ABOVE, 99) if args.priority else 0
     executor = subprocess.Popen([*prefix, str(find_executable("ssm_vla_policy", "executor")), "--ros-args", "-p",
                                  "auto_enable:=true", "-p", "use_sim_time:=true",
-                                 "-p", f"cycle_trigger:={args.trigger}", "-p", f"realtime_priority:={args.priority}"],
+                                 "-p", f"cycle_trigger:={args.trigger}", "-p", f"realtime_priority:={loop_priority}"],
                                 stdout=executor_log, stderr=subprocess.STDOUT)
-    out["cycle_trigger"], out["realtime_priority"] = args.trigger, args.priority
+    out["cycle_trigger"], out["realtime_priority"], out["control_thread_priority"] = (
+        args.trigger, args.priority, loop_priority)
     try:
         with bridge({"timing_mode": "realtime", "episode_tasks": "put_ball_in_box"}, log_dir) as b:
             commands = []
