@@ -65,3 +65,14 @@ def test_a_command_that_needs_ros_says_which_package_in_one_line(command, tmp_pa
     assert done.returncode == 2, done.stderr[-2000:]
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "needs the package ssm_vla_policy" in lines[0] and "Traceback" not in done.stderr
+
+
+def test_the_ssm_vla_command_is_the_ros_free_package_s_console_script():
+    import importlib.metadata
+
+    scripts = {e.name: e.value for e in importlib.metadata.distribution("ssm-vla-models").entry_points
+               if e.group == "console_scripts"}
+    assert scripts == {"ssm-vla": "ssm_vla.cli.main:main"}
+    workspace = {e.name for e in importlib.metadata.distribution("ssm_vla_policy").entry_points
+                 if e.group == "console_scripts"}
+    assert "ssm-vla" not in workspace
