@@ -76,4 +76,25 @@ def test_an_unknown_task_is_refused_before_anything_starts(tmp_path):
 def test_collecting_into_a_directory_with_bags_is_refused(tmp_path):
     (tmp_path / "bags" / "old").mkdir(parents=True)
     result = ssm_vla("collect", "--task", "open_drawer", "--out", str(tmp_path / "bags"))
-    assert result.returncode == 2 and "not empty" in result.stderr
+    assert result.returncode == 2 and "not empty" in result.stderr and "--resume" in result.stderr
+
+
+def test_a_resumed_collection_keeps_the_finished_episodes_and_records_only_the_rest(tmp_path):
+    out = tmp_path / "bags"
+    args = ["collect", "--task", "stack_blocks", "--time-limit", "1", "--out", str(out), "--json"]
+    first = single_json_object(ssm_vla(*args, "--episodes", "1", timeout=240).stdout)
+    assert first["episodes"] == 1, first
+    more = ssm_vla(*args, "--episodes", "2", "--resume", timeout=240)
+    assert more.returncode == 0, more.stderr[-2000:]
+    summary = single_json_object(more.stdout)
+    assert summary["resumed_episodes"] == 1 and summary["episodes"] == summary["planned"] == 2
+    assert [b["seed"] for b in summary["bags"]] == [0, 1] and summary["bags"][0] == first["bags"][0]
+    assert len([p for p in out.iterdir() if p.name.startswith("episode_")]) == 2
+
+
+def test_resuming_with_other_settings_is_refused_naming_them(tmp_path):
+    out = tmp_path / "bags"
+    args = ["collect", "--task", "stack_blocks", "--time-limit", "1", "--out", str(out)]
+    assert ssm_vla(*args, timeout=240).returncode == 0
+    again = ssm_vla(*args, "--variant", "B", "--resume", timeout=240)
+    assert again.returncode == 2 and "variant: 'A' there, 'B' now" in again.stderr

@@ -12,6 +12,7 @@ from pathlib import Path
 from ssm_vla.action_space import ACTION_SPACES, DEFAULT_ACTION_SPACE
 from ssm_vla.cli.output import CliError, CommandResult, require_simulator
 from ssm_vla_policy.graph import GraphOptions, build_graph
+from ssm_vla_policy.resumable import ResumableRun, SettingsMismatch
 
 EXPERT_PERIOD_S = 0.1  # the expert answers every camera frame (10 Hz), like a 10 Hz policy
 
@@ -36,6 +37,23 @@ def plan(tasks: list[str], episodes: int, variant: str, seed: int) -> list:
     return planned
 
 
+RUN_FILE = "collect_run.json"  # the settings the episodes in EPISODES_FILE were collected with
+EPISODES_FILE = "episodes.jsonl"  # one finished episode per line, appended as they finish: --resume goes on there
+
+
+def _settings(args: argparse.Namespace, tasks: list[str]) -> dict:
+    """Everything the planned episodes and their recording depend on; a resumed run must match it. Not the number of
+    episodes: the plan for more episodes per task starts with the plan for fewer, so a rerun may add episodes."""
+    return {"tasks": list(tasks), "variant": args.variant, "seed": args.seed,
+            "action_space": args.action_space, "time_limit_s": args.time_limit, "camera_size": args.camera_size}
+
+
+def _record(outcome) -> dict:
+    return {"bag": outcome.bag, "tasks": list(outcome.episode.tasks), "seed": outcome.episode.seed,
+            "success": outcome.success, "reason": outcome.reason, "messages": outcome.messages,
+            "sim_s": round(outcome.sim_s, 2)}
+
+
 def _all_tasks() -> list[str]:
     from ssm_vla.tasks.suite import load_suite
 
@@ -53,11 +71,20 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     if not args.time_limit > 0:
         raise CliError("--time-limit must be positive", exit_code=2)
     tasks = _all_tasks() if args.all else args.task
-    episodes = plan(tasks, args.episodes, args.variant, args.seed)
+    planned = plan(tasks, args.episodes, args.variant, args.seed)
     out = Path(args.out)
-    if out.exists() and any(out.iterdir()):
-        raise CliError(f"{out} is not empty: collect into a new directory, bags are never overwritten", exit_code=2)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and any(out.iterdir()) and not args.resume:
+        raise CliError(f"{out} is not empty: collect into a new directory (bags are never overwritten), or pass "
+                       "--resume to go on with the run there", exit_code=2)
+    try:
+        journal = ResumableRun(out, _settings(args, tasks), RUN_FILE, EPISODES_FILE, "collection")
+    except SettingsMismatch as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    previous = journal.finished()
+    done = {(r["seed"], tuple(r["tasks"])) for r in previous}
+    # An episode under way when a run was stopped has its bag (closed as failed, or cut short by a kill) but no
+    # line: it is recorded again, and the old bag stays where it is, marked.
+    episodes = [e for e in planned if (e.seed, e.tasks) not in done]
     options = GraphOptions(profile="sim", timing_mode="lockstep", record=True, bag_dir=str(out.resolve()),
                            expert_policy=True, action_space=args.action_space, scene_variant=args.variant,
                            camera_size=args.camera_size, robot_model=False)
@@ -77,12 +104,14 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     def operate() -> None:
         limits = CollectLimits(sim_s_per_task=args.time_limit)
         collector = Collector("scripted_expert", args.action_space, EXPERT_PERIOD_S, limits, stop=stop)
-        bar = tqdm(total=len(episodes), unit="episode", desc="collect", file=sys.stderr, disable=args.json)
+        bar = tqdm(total=len(planned), initial=len(previous), unit="episode", desc="collect", file=sys.stderr,
+                   disable=args.json)
         try:
             collector.wait_until_ready()
 
             def progress(outcome) -> None:
                 outcomes.append(outcome)
+                journal.add(_record(outcome))
                 bar.update(1)
                 bar.set_postfix(success=f"{sum(o.success for o in outcomes) / len(outcomes):.2f}",
                                 last=outcome.episode.tasks[0])
@@ -113,28 +142,30 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     elapsed = time.monotonic() - started
     if not run.ok and "error" not in result:
         result["error"] = run.exits[0].describe().splitlines()[0]
+    records = previous + [_record(o) for o in outcomes]
     per_task: dict[str, dict] = {}
-    for o in outcomes:
-        t = per_task.setdefault(" -> ".join(o.episode.tasks), {"episodes": 0, "successes": 0})
+    for r in records:
+        t = per_task.setdefault(" -> ".join(r["tasks"]), {"episodes": 0, "successes": 0})
         t["episodes"] += 1
-        t["successes"] += o.success
-    sim_s = sum(o.sim_s for o in outcomes)
+        t["successes"] += r["success"]
+    successes = sum(r["success"] for r in records)
+    sim_s = sum(o.sim_s for o in outcomes)  # this run's, for its real-time factor
     summary = {
-        "ok": "error" not in result and len(outcomes) == len(episodes),
-        "out": str(out), "episodes": len(outcomes), "planned": len(episodes),
-        "successes": sum(o.success for o in outcomes),
-        "success_rate": round(sum(o.success for o in outcomes) / len(outcomes), 4) if outcomes else 0.0,
+        "ok": "error" not in result and len(records) == len(planned),
+        "out": str(out), "episodes": len(records), "planned": len(planned), "resumed_episodes": len(previous),
+        "successes": successes,
+        "success_rate": round(successes / len(records), 4) if records else 0.0,
         "per_task": per_task, "sim_s": round(sim_s, 2), "wall_s": round(elapsed, 2),
         "real_time_factor": round(sim_s / elapsed, 3) if elapsed else 0.0,
         "action_space": args.action_space, "variant": args.variant,
-        "bags": [{"bag": o.bag, "tasks": list(o.episode.tasks), "seed": o.episode.seed, "success": o.success,
-                  "reason": o.reason, "messages": o.messages, "sim_s": round(o.sim_s, 2)} for o in outcomes],
+        "bags": records,
         "logs": str(supervisor.log_dir),
         **result,
     }
     (out / "collect.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
-    lines = [f"collected {len(outcomes)}/{len(episodes)} episodes into {out}: success rate "
-             f"{summary['success_rate']:.2f}, {sim_s:.0f} s of sim time in {elapsed:.0f} s"]
+    lines = [f"collected {len(records)}/{len(planned)} episodes into {out}"
+             + (f" ({len(previous)} from before)" if previous else "")
+             + f": success rate {summary['success_rate']:.2f}, {sim_s:.0f} s of sim time in {elapsed:.0f} s"]
     lines += [f"  {task:<32} {t['successes']}/{t['episodes']}" for task, t in per_task.items()]
     if "error" in result:
         lines.append(f"stopped early: {result['error']} (logs: {supervisor.log_dir})")
@@ -158,5 +189,7 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                         help="side of the square frames recorded (camera_ingest's output; 0 = its default, 224; "
                              "the sim renders 128)")
     parser.add_argument("--out", required=True, help="new directory for the bags and collect.json")
+    parser.add_argument("--resume", action="store_true",
+                        help="go on with the run in --out (same settings): the episodes it finished are kept")
     parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
     parser.set_defaults(handler=_handler)

@@ -14,6 +14,7 @@ import yaml
 
 from ssm_vla.cli.output import CliError, CommandResult, require_simulator
 from ssm_vla_policy.graph import GraphOptions, build_graph
+from ssm_vla_policy.resumable import ResumableRun, SettingsMismatch, append_jsonl, read_jsonl
 
 DEFAULT_SEED = 100_000  # far from every collection seed (A: 0.., B: 1000.., C: 2000..): no start seen in training
 
@@ -53,18 +54,6 @@ ROLLOUTS_FILE = "rollouts.jsonl"  # in the report directory: the GIFs written so
 RUN_FILE = "eval_run.json"  # what the chains in CHAINS_FILE were run with
 
 
-def _read_jsonl(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
-
-
-def _append_jsonl(path: Path, record: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("a", encoding="utf-8") as f:
-        f.write(json.dumps(record) + "\n")
-
-
 def _run_identity(args: argparse.Namespace) -> dict:
     """Everything a chain's outcome depends on besides its seed and tasks; a resumed run must match it."""
     return {"policy": args.policy, "checkpoint": args.checkpoint_path, "variant": args.variant,
@@ -78,32 +67,23 @@ def _chain_record(chain) -> dict:
             "subtasks": [vars(s) for s in chain.subtasks]}
 
 
-def _resume(out: Path, identity: dict) -> dict:
-    """Chains already done in `out` by a run with the same identity, keyed by (seed, tasks)."""
+def _resume(out: Path, identity: dict) -> tuple[ResumableRun, dict]:
+    """The run in `out`, and the chains it has done with the same identity, keyed by (seed, tasks)."""
     from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
 
-    out.mkdir(parents=True, exist_ok=True)
-    run_file = out / RUN_FILE
-    if run_file.exists():
-        before = json.loads(run_file.read_text(encoding="utf-8"))
-        changed = [f"{k}: {before.get(k)!r} there, {identity[k]!r} now" for k in identity if before.get(k) != identity[k]]
-        if changed:
-            raise CliError(f"{out} holds an evaluation run with other settings ({'; '.join(changed)}); use another "
-                           "--out", exit_code=2)
-    else:
-        run_file.write_text(json.dumps(identity, indent=1), encoding="utf-8")
+    try:
+        run = ResumableRun(out, identity, RUN_FILE, CHAINS_FILE, "evaluation run")
+    except SettingsMismatch as exc:
+        raise CliError(str(exc), exit_code=2) from None
     done = {}
-    path = out / CHAINS_FILE
-    if path.exists():
-        for line in path.read_text(encoding="utf-8").splitlines():
-            try:
-                record = json.loads(line)
-                chain = ChainResult(int(record["seed"]), tuple(record["tasks"]),
-                                    [SubtaskResult(**s) for s in record["subtasks"]], float(record["wall_s"]))
-            except (ValueError, KeyError, TypeError):
-                continue  # a line cut short by a kill: that chain runs again
-            done[(chain.seed, chain.tasks)] = chain
-    return done
+    for record in run.finished():
+        try:
+            chain = ChainResult(int(record["seed"]), tuple(record["tasks"]),
+                                [SubtaskResult(**s) for s in record["subtasks"]], float(record["wall_s"]))
+        except (ValueError, KeyError, TypeError):
+            continue  # not a chain record: that chain runs again
+        done[(chain.seed, chain.tasks)] = chain
+    return run, done
 
 
 def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
@@ -137,7 +117,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     except (KeyError, ValueError) as exc:
         raise CliError(str(exc.args[0]) if exc.args else str(exc), exit_code=2) from None
     out = Path(args.out) if args.out else None
-    previous = _resume(out, _run_identity(args)) if out is not None else {}
+    journal, previous = _resume(out, _run_identity(args)) if out is not None else (None, {})
     todo = [c for c in chains if (c.seed, c.tasks) not in previous]
     graph = build_graph(_graph_options(args, camera_size))
 
@@ -150,7 +130,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     started = time.monotonic()
     report_dir = Path(args.report) if args.report else None
     # A resumed run reports the GIFs and the latency of every run that added chains to `out`, not just its own.
-    rollouts: list[dict] = _read_jsonl(report_dir / ROLLOUTS_FILE) if report_dir is not None and previous else []
+    rollouts: list[dict] = read_jsonl(report_dir / ROLLOUTS_FILE) if report_dir is not None and previous else []
     kept: dict[tuple[str, bool], int] = {}
     for r in rollouts:
         kept[(r["task"], r["success"])] = kept.get((r["task"], r["success"]), 0) + 1
@@ -167,7 +147,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         write_rollout_gif(frames, sub.instruction, sub.success, report_dir / name)
         rollouts.append({"gif": name, "task": sub.task, "seed": chain.seed, "success": sub.success,
                          "sim_s": sub.sim_s, "instruction": sub.instruction})
-        _append_jsonl(report_dir / ROLLOUTS_FILE, rollouts[-1])
+        append_jsonl(report_dir / ROLLOUTS_FILE, rollouts[-1])
 
     done = [previous[(c.seed, c.tasks)] for c in chains if (c.seed, c.tasks) in previous]
     bar = tqdm(total=len(chains), initial=len(done), unit="chain", desc="eval", file=sys.stderr, disable=args.json)
@@ -175,7 +155,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     def finished(result) -> None:
         done.append(result)
         if out is not None:
-            _append_jsonl(out / CHAINS_FILE, _chain_record(result))
+            journal.add(_chain_record(result))
         bar.update(1)
         bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
 
@@ -195,8 +175,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     figures = merge_figures([r.figures for r in runs])
     if out is not None:
         if todo:
-            _append_jsonl(out / FIGURES_FILE, dataclasses.asdict(figures))
-        figures = merge_figures([RunFigures(**f) for f in _read_jsonl(out / FIGURES_FILE)])
+            append_jsonl(out / FIGURES_FILE, dataclasses.asdict(figures))
+        figures = merge_figures([RunFigures(**f) for f in read_jsonl(out / FIGURES_FILE)])
     run = runs[0]
     report = {
         "ok": "error" not in state and len(done) == len(chains),
