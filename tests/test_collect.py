@@ -92,6 +92,13 @@ def test_a_resumed_collection_keeps_the_finished_episodes_and_records_only_the_r
     assert len([p for p in out.iterdir() if p.name.startswith("episode_")]) == 2
 
 
+def test_resuming_a_directory_without_a_journal_is_refused(tmp_path):
+    (tmp_path / "bags" / "episode_00000_old").mkdir(parents=True)
+    result = ssm_vla("collect", "--task", "open_drawer", "--out", str(tmp_path / "bags"), "--resume")
+    assert result.returncode == 2 and "no resumable collection" in result.stderr
+    assert [p.name for p in (tmp_path / "bags").iterdir()] == ["episode_00000_old"]
+
+
 def test_resuming_with_other_settings_is_refused_naming_them(tmp_path):
     out = tmp_path / "bags"
     args = ["collect", "--task", "stack_blocks", "--time-limit", "1", "--out", str(out)]

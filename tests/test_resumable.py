@@ -25,5 +25,5 @@ def test_a_line_cut_short_by_a_kill_is_skipped(tmp_path):
 
 def test_other_settings_are_refused_naming_each_change(tmp_path):
     ResumableRun(tmp_path, {"variant": "A", "seed": 0}, "run.json", "items.jsonl")
-    with pytest.raises(SettingsMismatch, match=r"variant: 'A' there, 'D' now"):
-        ResumableRun(tmp_path, {"variant": "D", "seed": 0}, "run.json", "items.jsonl", "collection")
+    with pytest.raises(SettingsMismatch, match=r"holds a collection with other settings \(variant: 'A' there, 'D' now\)"):
+        ResumableRun(tmp_path, {"variant": "D", "seed": 0}, "run.json", "items.jsonl", "a collection")

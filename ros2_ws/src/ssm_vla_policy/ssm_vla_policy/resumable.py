@@ -37,8 +37,9 @@ def append_jsonl(path: Path, record: dict) -> None:
 
 
 class ResumableRun:
-    def __init__(self, out: Path, settings: dict, settings_file: str, results_file: str, what: str = "run"):
-        """Open (or start) the run in `out`; SettingsMismatch if it was started with other `settings`."""
+    def __init__(self, out: Path, settings: dict, settings_file: str, results_file: str, what: str = "a run"):
+        """Open (or start) the run in `out`; SettingsMismatch if it was started with other `settings`. `what`
+        names the run in that error ("an evaluation run")."""
         self.out = out
         self.results = out / results_file
         out.mkdir(parents=True, exist_ok=True)
@@ -47,7 +48,7 @@ class ResumableRun:
             before = json.loads(stored.read_text(encoding="utf-8"))
             changed = [f"{k}: {before.get(k)!r} there, {v!r} now" for k, v in settings.items() if before.get(k) != v]
             if changed:
-                raise SettingsMismatch(f"{out} holds a {what} with other settings ({'; '.join(changed)}); use "
+                raise SettingsMismatch(f"{out} holds {what} with other settings ({'; '.join(changed)}); use "
                                        "another --out")
         else:
             stored.write_text(json.dumps(settings, indent=1), encoding="utf-8")

@@ -76,8 +76,12 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     if out.exists() and any(out.iterdir()) and not args.resume:
         raise CliError(f"{out} is not empty: collect into a new directory (bags are never overwritten), or pass "
                        "--resume to go on with the run there", exit_code=2)
+    if args.resume and out.exists() and any(out.iterdir()) and not (out / RUN_FILE).exists():
+        # Bags from a run that kept no journal: resuming would record every episode again beside them.
+        raise CliError(f"{out} holds no resumable collection (no {RUN_FILE}): collect into a new directory",
+                       exit_code=2)
     try:
-        journal = ResumableRun(out, _settings(args, tasks), RUN_FILE, EPISODES_FILE, "collection")
+        journal = ResumableRun(out, _settings(args, tasks), RUN_FILE, EPISODES_FILE, "a collection")
     except SettingsMismatch as exc:
         raise CliError(str(exc), exit_code=2) from None
     previous = journal.finished()

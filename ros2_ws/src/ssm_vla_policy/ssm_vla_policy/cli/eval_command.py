@@ -72,7 +72,7 @@ def _resume(out: Path, identity: dict) -> tuple[ResumableRun, dict]:
     from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
 
     try:
-        run = ResumableRun(out, identity, RUN_FILE, CHAINS_FILE, "evaluation run")
+        run = ResumableRun(out, identity, RUN_FILE, CHAINS_FILE, "an evaluation run")
     except SettingsMismatch as exc:
         raise CliError(str(exc), exit_code=2) from None
     done = {}
