@@ -8,32 +8,18 @@ import json
 import subprocess
 
 import pytest
-from conftest import VENV_BIN
+from cli_helpers import ssm_vla_hiding
 from synthetic_bags import Recipe, write_episode
 
 # Every import of a ROS package fails, as where only `pip install models/` was done. The names are the workspace's
 # packages and the ROS Python packages they reach (rclpy, message packages, launch, the ament index).
-HIDDEN = """
-import sys
 ROS = ("rclpy", "rosidl", "rpyutils", "launch", "ament_index_python", "ssm_vla_policy", "ssm_vla_ros",
        "piper_sim_bridge")
-class NoRos:
-    def find_spec(self, name, path=None, target=None):
-        top = name.split(".")[0]
-        if top.startswith(ROS) or top.endswith(("_msgs", "_interfaces")):
-            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-sys.meta_path.insert(0, NoRos())
-from ssm_vla.cli.main import main
-code = main(sys.argv[1:])
-leaked = sorted({m.split(".")[0] for m in sys.modules} & {"rclpy", "ssm_vla_policy", "ssm_vla_ros", "ssm_vla_msgs"})
-assert not leaked, leaked
-sys.exit(code)
-"""
 
 
 def _without_ros(*args: str, cwd) -> subprocess.CompletedProcess:
-    return subprocess.run([str(VENV_BIN / "python"), "-c", HIDDEN, *args], capture_output=True, text=True,
-                          timeout=300, cwd=cwd)
+    return ssm_vla_hiding(ROS, *args, cwd=cwd, suffixes=("_msgs", "_interfaces"),
+                          must_not_load=("rclpy", "ssm_vla_policy", "ssm_vla_ros", "ssm_vla_msgs"))
 
 
 @pytest.mark.parametrize("args", [("--help",), ("dataset", "--help"), ("train", "lam", "--help"),

@@ -6,24 +6,11 @@ from __future__ import annotations
 import subprocess
 
 import pytest
-from conftest import VENV_BIN
-
-# Runs the CLI with every import of piper_sim_bridge failing, as on a robot where it was never built.
-HIDDEN = """
-import sys
-class NoSimulator:
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] == "piper_sim_bridge":
-            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-sys.meta_path.insert(0, NoSimulator())
-from ssm_vla.cli.main import main
-sys.exit(main(sys.argv[1:]))
-"""
-
+from cli_helpers import ssm_vla_hiding
 
 def _without_simulator(*args: str, tmp_path) -> subprocess.CompletedProcess:
-    return subprocess.run([str(VENV_BIN / "python"), "-c", HIDDEN, *args], capture_output=True, text=True,
-                          timeout=120, cwd=tmp_path)
+    """The CLI with every import of piper_sim_bridge failing, as on a robot where it was never built."""
+    return ssm_vla_hiding(("piper_sim_bridge",), *args, cwd=tmp_path, timeout=120)
 
 
 @pytest.mark.parametrize("args", [("doctor",), ("graph", "--profile", "robot"), ("dataset", "--help"),
