@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from bridge_helpers import start_bridge
 from diagnostic_msgs.msg import DiagnosticArray
+from lifecycle_msgs.msg import State, Transition
+from lifecycle_msgs.srv import ChangeState, GetState
 from ros_helpers import spin_until
 from sensor_msgs.msg import Image, JointState
 from ssm_vla.interface import DRIVER_JOINT_NAMES, STACK
@@ -181,6 +183,71 @@ def test_pause_stops_chunks_and_resume_brings_them_back(processes, probe, checkp
     call(False)
     probe.send()
     assert len(probe.chunks) == 1
+
+
+class Lifecycle:
+    """The policy node's lifecycle services, as a lifecycle manager (or `ros2 lifecycle set`) calls them."""
+
+    def __init__(self, node):
+        self.node = node
+        self.change = node.create_client(ChangeState, "/policy/change_state")
+        self.get = node.create_client(GetState, "/policy/get_state")
+        assert self.change.wait_for_service(timeout_sec=20) and self.get.wait_for_service(timeout_sec=20)
+
+    def _call(self, client, request):
+        future = client.call_async(request)
+        assert spin_until(self.node, future.done, 60), "no answer from the lifecycle service"
+        return future.result()
+
+    def set(self, transition: int) -> bool:
+        return self._call(self.change, ChangeState.Request(transition=Transition(id=transition))).success
+
+    def state(self) -> int:
+        return self._call(self.get, GetState.Request()).current_state.id
+
+
+def test_without_autostart_the_node_waits_unconfigured_and_configure_then_activate_start_the_chunks(
+        processes, probe, checkpoint):
+    start_policy(processes, checkpoint, "replan_every:=1", "autostart:=false")
+    lifecycle = Lifecycle(probe.node)
+    assert lifecycle.state() == State.PRIMARY_STATE_UNCONFIGURED
+    assert spin_until(probe.node, lambda: probe.statuses and probe.statuses[-1].state == PolicyStatus.STATE_IDLE, 10)
+    assert lifecycle.set(Transition.TRANSITION_CONFIGURE)
+    assert lifecycle.state() == State.PRIMARY_STATE_INACTIVE
+    probe.send()  # configured, not active: answered without a chunk
+    assert probe.chunks == [] and probe.statuses[-1].state == PolicyStatus.STATE_PAUSED
+    assert lifecycle.set(Transition.TRANSITION_ACTIVATE)
+    sent = probe.send()
+    assert [c.header.stamp for c in probe.chunks] == [sent.header.stamp]
+
+
+def test_deactivate_stops_the_chunks_and_cleanup_unloads_the_checkpoint(processes, probe, checkpoint):
+    start_policy(processes, checkpoint, "replan_every:=1")
+    assert probe.wait_ready()
+    lifecycle = Lifecycle(probe.node)
+    assert lifecycle.state() == State.PRIMARY_STATE_ACTIVE  # autostart
+    probe.send()
+    assert len(probe.chunks) == 1
+    assert lifecycle.set(Transition.TRANSITION_DEACTIVATE)
+    probe.send()
+    probe.send()
+    assert len(probe.chunks) == 1 and probe.statuses[-1].state == PolicyStatus.STATE_PAUSED
+    assert lifecycle.set(Transition.TRANSITION_CLEANUP)
+    assert lifecycle.state() == State.PRIMARY_STATE_UNCONFIGURED
+    assert spin_until(probe.node, lambda: probe.statuses[-1].state == PolicyStatus.STATE_IDLE, 10)
+    assert lifecycle.set(Transition.TRANSITION_CONFIGURE) and lifecycle.set(Transition.TRANSITION_ACTIVATE)
+    probe.send()  # loaded again from the same checkpoint
+    assert len(probe.chunks) == 2
+
+
+def test_a_failed_configure_leaves_the_node_unconfigured_running_and_saying_why(processes, probe, tmp_path):
+    missing = tmp_path / "nothing"
+    proc = processes.start([POLICY, "--ros-args", "-p", f"checkpoint:={missing}", "-p", "autostart:=false"])
+    lifecycle = Lifecycle(probe.node)
+    assert not lifecycle.set(Transition.TRANSITION_CONFIGURE)
+    assert lifecycle.state() == State.PRIMARY_STATE_UNCONFIGURED and proc.poll() is None
+    assert spin_until(probe.node, lambda: probe.statuses and probe.statuses[-1].state == PolicyStatus.STATE_ERROR, 10)
+    assert str(missing) in probe.statuses[-1].message
 
 
 def test_a_new_instruction_clears_the_history(processes, probe, checkpoint):

@@ -122,6 +122,9 @@ class PolicyParameters(WorkspaceParameters):
         False, "Sim evaluation: take each subtask's instruction from episode_status as the bridge switches subtasks "
         "(the same sim tick on every run); the instruction topic and service are then ignored.")
     status_period_s: float = param(1.0, "Seconds between periodic PolicyStatus messages.", bounds=(0.01, 3600.0))
+    autostart: bool = param(
+        True, "Configure (load and warm up the checkpoint) and activate at start-up. False: start unconfigured and "
+        "wait for lifecycle transitions (configure, activate, deactivate, cleanup on ~/change_state).")
     max_observation_age_s: float = param(0.5, "Observations older than this (s) count as stale in diagnostics.",
                                          bounds=(0.001, 60.0))
 

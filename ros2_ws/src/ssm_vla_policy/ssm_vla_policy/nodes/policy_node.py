@@ -13,6 +13,12 @@ it, chunk or not, which is what the bridge waits for on frames the policy passes
 sim episode and subtask is acknowledged too (PolicyStatus.episode_id, subtask): the bridge sends no
 further frame before, so no frame of the new subtask meets the old one's history or instruction; frames
 stamped before the start (still in flight when it came) are passed over.
+
+A managed (lifecycle) node: configure loads and warms up the checkpoint and starts the worker, activate starts
+the chunks, deactivate stops them (the executor then holds, as when paused), cleanup unloads the model. With
+`autostart` (the default) it configures and activates itself at start-up, and a checkpoint that cannot be loaded
+is one line and exit code 2; without it, it waits unconfigured for a lifecycle manager or
+`ros2 lifecycle set /policy configure`. PolicyStatus is published in every state.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
@@ -83,13 +89,13 @@ def _device(text: str) -> str:
     raise NodeConfigError(f"device must be cpu, cuda or cuda:N, got {text!r}")
 
 
-class PolicyNode(Node):
+class PolicyNode(LifecycleNode):
     def __init__(self) -> None:
         super().__init__("policy")
         p = declare_parameters(self, PolicyParameters, "policy parameters")
-        self._checkpoint, self._device, replan_every = p.checkpoint, p.device, p.replan_every
-        self._publish_visual_cot, threads, compile_head = p.publish_visual_cot, p.threads, p.compile
-        expected_size, observation_period = p.camera_size, p.observation_period_s
+        self._settings = p
+        self._checkpoint, self._device = p.checkpoint, p.device
+        self._publish_visual_cot = p.publish_visual_cot
         self._flow_noise, self._latency_s, self._instruction = p.flow_noise, p.lockstep_latency_s, p.instruction
         self._from_episode, status_period = p.instruction_from_episode, p.status_period_s
         self._max_observation_age_s = p.max_observation_age_s
@@ -123,21 +129,17 @@ class PolicyNode(Node):
         self._chunk_stamp = None  # stamp of the newest observation answered with a chunk
         self._schedule = ReplanSchedule(1)
         self._slot: NewestSlot[_Job] = NewestSlot()
+        self._active = False  # lifecycle state "active": chunks may be published
+        self._state, self._message = PolicyStatus.STATE_IDLE, "unconfigured: configure loads the checkpoint"
 
-        self._chunk_pub = self.create_publisher(ActionChunk, STACK.action_chunk, qos.COMMANDS)
-        self._plan_pub = self.create_publisher(LatentPlan, STACK.latent_plan, qos.STATUS)
+        # Lifecycle publishers: nothing goes out on them unless the node is active.
+        self._chunk_pub = self.create_lifecycle_publisher(ActionChunk, STACK.action_chunk, qos.COMMANDS)
+        self._plan_pub = self.create_lifecycle_publisher(LatentPlan, STACK.latent_plan, qos.STATUS)
         self._status_pub = self.create_publisher(PolicyStatus, STACK.policy_status, qos.STATUS)
         self._cot_pubs = None
         if self._publish_visual_cot:
-            self._cot_pubs = (self.create_publisher(Image, STACK.visual_cot_rgb, qos.STATUS),
-                              self.create_publisher(Image, STACK.visual_cot_depth, qos.STATUS))
-
-        if self._checkpoint:
-            self._state, self._message = PolicyStatus.STATE_LOADING, f"loading {self._checkpoint}"
-            self._load(replan_every, threads, compile_head, expected_size, observation_period)
-        else:
-            self._state, self._message = PolicyStatus.STATE_IDLE, "no checkpoint given: publishing no actions"
-            self.get_logger().info(self._message)
+            self._cot_pubs = (self.create_lifecycle_publisher(Image, STACK.visual_cot_rgb, qos.STATUS),
+                              self.create_lifecycle_publisher(Image, STACK.visual_cot_depth, qos.STATUS))
 
         self.create_subscription(Observation, STACK.observation, self._on_observation, qos.NEWEST_OBSERVATION)
         self.create_subscription(String, STACK.instruction, self._on_instruction_topic, qos.STATUS)
@@ -150,20 +152,91 @@ class PolicyNode(Node):
         self._observations = StreamMonitor()
         self._diagnostics = DiagnosticsPublisher(self, self._collect_diagnostics)
         self._stop = threading.Event()
-        self._worker = threading.Thread(target=self._work, name="policy-inference", daemon=True)
-        if self._policy is not None:
-            self._worker.start()
+        self._worker: threading.Thread | None = None
+        self._configure_error = ""
+        if p.autostart:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise NodeConfigError(self._configure_error or "configure failed")
+            self.trigger_activate()
+        else:
+            self.get_logger().info("unconfigured (autostart false): waiting for the lifecycle transition configure")
         self._publish_status()
 
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if not self._checkpoint:
+            self._state, self._message = PolicyStatus.STATE_IDLE, "no checkpoint given: publishing no actions"
+            self.get_logger().info(self._message)
+            return TransitionCallbackReturn.SUCCESS
+        self._state, self._message = PolicyStatus.STATE_LOADING, f"loading {self._checkpoint}"
+        self._publish_status()
+        try:
+            self._load()
+        except NodeConfigError as exc:
+            self._configure_error = str(exc)
+            self._state, self._message = PolicyStatus.STATE_ERROR, str(exc)
+            if not self._settings.autostart:  # with autostart the exit line says it
+                self.get_logger().error(f"configure failed: {exc}")
+            self._publish_status()
+            return TransitionCallbackReturn.FAILURE
+        self._stop = threading.Event()
+        self._slot = NewestSlot()
+        self._worker = threading.Thread(target=self._work, args=(self._slot, self._stop), name="policy-inference",
+                                        daemon=True)
+        self._worker.start()
+        self._publish_status()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        super().on_activate(state)  # enables the lifecycle publishers
+        with self._lock:
+            self._active = True
+        self.get_logger().info("active: publishing action chunks")
+        self._publish_status()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self._lock:
+            self._active = False
+            self._drop_pending_locked()
+        super().on_deactivate(state)
+        self.get_logger().info("inactive: publishing no chunks (the executor holds)")
+        self._publish_status()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._stop_worker()
+        with self._lock:
+            self._policy, self._spec = None, None
+            self._reset_locked("the checkpoint was unloaded (cleanup)")
+        self._state, self._message = PolicyStatus.STATE_IDLE, "unconfigured: configure loads the checkpoint"
+        self._publish_status()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        with self._lock:
+            self._active = False
+            self._drop_pending_locked()
+        self._stop_worker()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_worker(self) -> None:
+        self._stop.set()
+        self._slot.close()
+        if self._worker is not None and self._worker.is_alive():
+            self._worker.join(5.0)
+        self._worker = None
+
     # -- startup -----------------------------------------------------------------------------------
-    def _load(self, replan_every: int, threads: int, compile_head: bool, expected_size: int,
-              observation_period: float) -> None:
+    def _load(self) -> None:
         import torch
         from ssm_vla.vla.config import VlaError
         from ssm_vla.vla.policy import Frame, Policy, read_deployment_spec
 
-        if threads:
-            torch.set_num_threads(threads)
+        p = self._settings
+        replan_every, expected_size, observation_period = p.replan_every, p.camera_size, p.observation_period_s
+        if p.threads:
+            torch.set_num_threads(p.threads)
         try:
             spec = read_deployment_spec(self._checkpoint)
             expected = {}
@@ -171,7 +244,7 @@ class PolicyNode(Node):
                 expected["camera_size"] = dict.fromkeys(spec.cameras, (expected_size, expected_size))
             if observation_period:
                 expected["control_period_s"] = observation_period
-            policy = Policy.load(self._checkpoint, device=self._device, expected=expected, compile=compile_head)
+            policy = Policy.load(self._checkpoint, device=self._device, expected=expected, compile=p.compile)
         except (VlaError, OSError) as exc:
             raise NodeConfigError(f"checkpoint {self._checkpoint!r}: {exc}") from None
         unknown = [c for c in spec.cameras if c not in CAMERA_NAMES]
@@ -216,7 +289,7 @@ class PolicyNode(Node):
                 self._reset_locked("observations went back in time (a restarted sim or a looping bag)")
             self._last_stamp_ns = stamp
             instruction = self._instruction or msg.instruction.strip()
-            if self._paused or not instruction:
+            if self._paused or not self._active or not instruction:
                 self._passed_over += 1
                 self._acknowledge(msg.header.stamp)
                 return
@@ -288,14 +361,18 @@ class PolicyNode(Node):
     def _on_pause(self, request: SetBool.Request, response: SetBool.Response):
         with self._lock:
             self._paused = bool(request.data)
-            self._slot.clear()
-            self._held.clear()
-            self._epoch += 1  # an inference under way when pausing publishes nothing
+            self._drop_pending_locked()
         response.success = True
         response.message = "paused: no chunks (the executor holds)" if request.data else "resumed"
         self.get_logger().info(response.message)
         self._publish_status()
         return response
+
+    def _drop_pending_locked(self) -> None:
+        """Nothing waiting or under way is published: pause, deactivate."""
+        self._slot.clear()
+        self._held.clear()
+        self._epoch += 1  # an inference under way publishes nothing
 
     def _reset_locked(self, why: str) -> None:
         self._epoch += 1
@@ -312,11 +389,11 @@ class PolicyNode(Node):
         self.get_logger().error(message, throttle_duration_sec=1.0)
 
     # -- the worker --------------------------------------------------------------------------------
-    def _work(self) -> None:
+    def _work(self, slot: NewestSlot, stop: threading.Event) -> None:
         from ssm_vla.vla.config import VlaError
 
-        while not self._stop.is_set():
-            job = self._slot.take(timeout_s=0.2)
+        while not stop.is_set():
+            job = slot.take(timeout_s=0.2)
             if job is None:
                 continue
             with self._lock:
@@ -427,6 +504,8 @@ class PolicyNode(Node):
     def _status_state(self) -> tuple[int, str]:
         if self._policy is None:
             return self._state, self._message
+        if not self._active:
+            return PolicyStatus.STATE_PAUSED, "inactive (lifecycle): publishing no chunks; activate starts them"
         if self._paused:
             return PolicyStatus.STATE_PAUSED, "paused: publishing no chunks"
         if self._last_error:
@@ -473,10 +552,7 @@ class PolicyNode(Node):
         return [model, inference, observations]
 
     def destroy_node(self) -> None:
-        self._stop.set()
-        self._slot.close()
-        if self._worker.is_alive():
-            self._worker.join(5.0)
+        self._stop_worker()
         super().destroy_node()
 
 
