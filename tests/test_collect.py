@@ -92,6 +92,18 @@ def test_a_resumed_collection_keeps_the_finished_episodes_and_records_only_the_r
     assert len([p for p in out.iterdir() if p.name.startswith("episode_")]) == 2
 
 
+def test_resuming_a_finished_collection_records_nothing_and_starts_no_graph(tmp_path):
+    out = tmp_path / "bags"
+    args = ["collect", "--task", "stack_blocks", "--time-limit", "1", "--episodes", "1", "--out", str(out), "--json"]
+    first = single_json_object(ssm_vla(*args, timeout=240).stdout)
+    again = ssm_vla(*args, "--resume", timeout=60)
+    assert again.returncode == 0, again.stderr[-2000:]
+    summary = single_json_object(again.stdout)
+    assert summary["note"] == "nothing left to record" and summary["wall_s"] == 0 and summary["logs"] == ""
+    assert summary["bags"] == first["bags"] and summary["ok"]
+    assert len([p for p in out.iterdir() if p.name.startswith("episode_")]) == 1
+
+
 def test_resuming_a_directory_without_a_journal_is_refused(tmp_path):
     (tmp_path / "bags" / "episode_00000_old").mkdir(parents=True)
     result = ssm_vla("collect", "--task", "open_drawer", "--out", str(tmp_path / "bags"), "--resume")

@@ -89,6 +89,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     # An episode under way when a run was stopped has its bag (closed as failed, or cut short by a kill) but no
     # line: it is recorded again, and the old bag stays where it is, marked.
     episodes = [e for e in planned if (e.seed, e.tasks) not in done]
+    if not episodes:  # every planned episode is journalled: nothing to record, no graph to start
+        return _summary(args, out, previous, planned, [], 0.0, {"note": "nothing left to record"}, logs="")
     options = GraphOptions(profile="sim", timing_mode="lockstep", record=True, bag_dir=str(out.resolve()),
                            expert_policy=True, action_space=args.action_space, scene_variant=args.variant,
                            camera_size=args.camera_size, robot_model=False)
@@ -146,6 +148,12 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     elapsed = time.monotonic() - started
     if not run.ok and "error" not in result:
         result["error"] = run.exits[0].describe().splitlines()[0]
+    return _summary(args, out, previous, planned, outcomes, elapsed, result, logs=str(supervisor.log_dir))
+
+
+def _summary(args: argparse.Namespace, out: Path, previous: list[dict], planned: list, outcomes: list,
+             elapsed: float, result: dict, logs: str) -> CommandResult:
+    """collect.json and the closing lines, over the journalled episodes and this run's."""
     records = previous + [_record(o) for o in outcomes]
     per_task: dict[str, dict] = {}
     for r in records:
@@ -163,7 +171,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         "real_time_factor": round(sim_s / elapsed, 3) if elapsed else 0.0,
         "action_space": args.action_space, "variant": args.variant,
         "bags": records,
-        "logs": str(supervisor.log_dir),
+        "logs": logs,
         **result,
     }
     (out / "collect.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
@@ -172,7 +180,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
              + f": success rate {summary['success_rate']:.2f}, {sim_s:.0f} s of sim time in {elapsed:.0f} s"]
     lines += [f"  {task:<32} {t['successes']}/{t['episodes']}" for task, t in per_task.items()]
     if "error" in result:
-        lines.append(f"stopped early: {result['error']} (logs: {supervisor.log_dir})")
+        lines.append(f"stopped early: {result['error']} (logs: {logs})")
     return CommandResult(summary, "\n".join(lines), exit_code=0 if summary["ok"] else 1)
 
 
