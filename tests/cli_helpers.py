@@ -43,3 +43,15 @@ def ssm_vla_hiding(prefixes: tuple[str, ...], *args: str, cwd, suffixes: tuple[s
     names = f"PREFIXES, SUFFIXES, MUST_NOT_LOAD = {tuple(prefixes)!r}, {tuple(suffixes)!r}, {tuple(must_not_load)!r}"
     return subprocess.run([str(VENV_BIN / "python"), "-c", names + _HIDING, *args], capture_output=True, text=True,
                           timeout=timeout, cwd=cwd)
+
+
+# Every import of a ROS package fails, as where only `pip install models/` was done. The names are the workspace's
+# packages and the ROS Python packages they reach (rclpy, message packages, launch, the ament index).
+ROS = ("rclpy", "rosidl", "rpyutils", "launch", "ament_index_python", "ssm_vla_policy", "ssm_vla_ros",
+       "piper_sim_bridge")
+
+
+def without_ros(*args: str, cwd) -> subprocess.CompletedProcess:
+    """`ssm-vla ARGS` as where only `pip install models/` was done: no ROS package imports."""
+    return ssm_vla_hiding(ROS, *args, cwd=cwd, suffixes=("_msgs", "_interfaces"),
+                          must_not_load=("rclpy", "ssm_vla_policy", "ssm_vla_ros", "ssm_vla_msgs"))

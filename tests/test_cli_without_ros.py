@@ -5,27 +5,16 @@ line."""
 from __future__ import annotations
 
 import json
-import subprocess
 
 import pytest
-from cli_helpers import ssm_vla_hiding
+from cli_helpers import without_ros
 from synthetic_bags import Recipe, write_episode
 
-# Every import of a ROS package fails, as where only `pip install models/` was done. The names are the workspace's
-# packages and the ROS Python packages they reach (rclpy, message packages, launch, the ament index).
-ROS = ("rclpy", "rosidl", "rpyutils", "launch", "ament_index_python", "ssm_vla_policy", "ssm_vla_ros",
-       "piper_sim_bridge")
-
-
-def _without_ros(*args: str, cwd) -> subprocess.CompletedProcess:
-    return ssm_vla_hiding(ROS, *args, cwd=cwd, suffixes=("_msgs", "_interfaces"),
-                          must_not_load=("rclpy", "ssm_vla_policy", "ssm_vla_ros", "ssm_vla_msgs"))
-
-
 @pytest.mark.parametrize("args", [("--help",), ("dataset", "--help"), ("train", "lam", "--help"),
-                                  ("train", "vla", "--help"), ("lam", "--help"), ("vla", "--help")])
+                                  ("train", "vla", "--help"), ("lam", "--help"), ("vla", "--help"),
+                                  ("vla", "bench", "--help")])
 def test_the_ros_free_commands_run_without_ros(args, tmp_path):
-    done = _without_ros(*args, cwd=tmp_path)
+    done = without_ros(*args, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stdout.startswith("usage: ssm-vla")
 
@@ -33,12 +22,12 @@ def test_the_ros_free_commands_run_without_ros(args, tmp_path):
 def test_a_dataset_is_built_and_a_lam_trained_on_it_without_ros(tmp_path):
     for i in range(4):
         write_episode(tmp_path / "bags" / f"ep{i}", Recipe(seed=i, size=(64, 64)))
-    built = _without_ros("dataset", "build", "bags", "--out", "ds", "--val-fraction", "0.25", "--json", cwd=tmp_path)
+    built = without_ros("dataset", "build", "bags", "--out", "ds", "--val-fraction", "0.25", "--json", cwd=tmp_path)
     assert built.returncode == 0, built.stderr[-2000:]
     assert json.loads(built.stdout)["episodes"] == 4
     small = ["lam.optim.batch_size=4", "train.val_every=10", "train.checkpoint_every=10", "train.val_batches=2",
              "train.keep_checkpoints=0", "train.threads=1"]
-    trained = _without_ros("train", "lam", "--config", "tiny", "--data", "ds", "--out", "run", "--steps", "2",
+    trained = without_ros("train", "lam", "--config", "tiny", "--data", "ds", "--out", "run", "--steps", "2",
                            "--no-progress", *[a for s in small for a in ("--set", s)], "--json", cwd=tmp_path)
     assert trained.returncode == 0, trained.stderr[-2000:]
     result = json.loads(trained.stdout)
@@ -47,7 +36,7 @@ def test_a_dataset_is_built_and_a_lam_trained_on_it_without_ros(tmp_path):
 
 @pytest.mark.parametrize("command", ["doctor", "graph", "eval"])
 def test_a_command_that_needs_ros_says_which_package_in_one_line(command, tmp_path):
-    done = _without_ros(command, cwd=tmp_path)
+    done = without_ros(command, cwd=tmp_path)
     assert done.returncode == 2, done.stderr[-2000:]
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "needs the package ssm_vla_policy" in lines[0] and "Traceback" not in done.stderr

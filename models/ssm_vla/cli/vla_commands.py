@@ -1,4 +1,4 @@
-"""`ssm-vla train vla` and `ssm-vla vla visualize`: SSM-VLA training and its figure.
+"""`ssm-vla train vla` and `ssm-vla vla visualize|validate|export|bench`: SSM-VLA training, checks and timing.
 
 Thin: the logic is in ssm_vla.vla (ROS-free). Refusals of the input (a missing or mismatched F-LAM, a dataset
 without depth, an instruction too long for the text encoder, a bad config) exit 2; a run that stops (NaN) exits 1.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 
-from ssm_vla.cli.output import CommandResult, reported
+from ssm_vla.cli.output import CliError, CommandResult, machine, reported
 from ssm_vla.cli.run_arguments import add_train_command, reporting_rank, resolved_configs, run_report
 
 
@@ -94,6 +94,37 @@ def _export(args: argparse.Namespace) -> CommandResult:
                          "model.safetensors, trainer.json)")
 
 
+def bench(args: argparse.Namespace) -> CommandResult:
+    """Batch-1 inference per stage, eager and compiled (`ssm-vla vla bench`, also `ssm-vla bench policy`)."""
+    from ssm_vla.vla.bench import bench_policy
+    from ssm_vla.vla.config import VlaError
+
+    presets = ["tiny", "baseline_act"] + (["paper"] if args.paper else [])
+    modes = (False,) if args.no_compile else (False, True)
+    try:
+        data = bench_policy(presets, args.ckpt, iterations=args.iterations, threads=args.threads, compile_modes=modes,
+                            device=args.device)
+    except VlaError as exc:
+        raise CliError(str(exc), exit_code=2) from None
+    data["machine"] = machine()
+    lines = [f"threads {data['threads']}, device {data['device']}"]
+    for name, fig in data["policies"].items():
+        lines.append(f"  {name:<28} total p50 {fig['total_ms']['p50']:7.2f} ms (p99 {fig['total_ms']['p99']:.2f}); "
+                     f"encode {fig['encode_ms_per_image']['p50']:.2f} ms/image, trunk {fig['trunk_ms']['p50']:.2f}, "
+                     f"head {fig['head_ms']['p50']:.2f}")
+    return CommandResult(data, "\n".join(lines))
+
+
+def add_bench_arguments(parser: argparse.ArgumentParser, prefix: str = "") -> None:
+    """The policy benchmark's options; `prefix` ("policy: ") marks them where a parser holds other benchmarks."""
+    parser.add_argument("--ckpt", help=f"{prefix}a trained VLA run instead of the presets (random weights)")
+    parser.add_argument("--paper", action="store_true", help=f"{prefix}also the paper preset (CPU cost only)")
+    parser.add_argument("--iterations", type=int, default=50, help=f"{prefix}timed decisions per policy (default 50)")
+    parser.add_argument("--threads", type=int, default=0, help=f"{prefix}torch threads (default: torch's)")
+    parser.add_argument("--device", default="cpu", help=f"{prefix}torch device (default cpu)")
+    parser.add_argument("--no-compile", action="store_true", help=f"{prefix}eager only (torch.compile takes ~20 s)")
+
+
 def add_train_parser(models: argparse._SubParsersAction, common: argparse.ArgumentParser) -> None:
     parser = add_train_command(
         models, common, "vla", help="train SSM-VLA (or the ACT baseline) on a dataset with an F-LAM's tokens",
@@ -140,3 +171,10 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     export.add_argument("--ckpt", required=True, help="VLA run directory or checkpoint directory")
     export.add_argument("--out", required=True, help="new directory")
     export.set_defaults(handler=_export)
+    timing = commands.add_parser(
+        "bench", parents=[common], help="batch-1 inference per stage (encode per image, trunk, head, total), eager "
+                                        "and compiled",
+        description="Batch-1 SSM-VLA inference on this machine: the tiny preset and the ACT baseline with random "
+                    "weights (or a trained run), p50/p99 per stage, eager and under torch.compile. Needs no ROS.")
+    add_bench_arguments(timing)
+    timing.set_defaults(handler=bench)

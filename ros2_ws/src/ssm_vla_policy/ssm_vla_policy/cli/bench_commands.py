@@ -7,6 +7,7 @@ import argparse
 import importlib
 
 from ssm_vla.cli.output import CommandResult, machine
+from ssm_vla.cli.vla_commands import add_bench_arguments
 
 TARGETS = {
     "sim": "the PyBullet bridge: lock-step real-time factor, camera and joint-state rates, command latency",
@@ -17,7 +18,8 @@ TARGETS = {
     "transport": "observation latency, camera stamp to an Observation subscriber, 2 x RGB-D 480x640 at 30 Hz, "
                  "with and without the Fast DDS shared-memory profile",
     "policy": "batch-1 SSM-VLA inference per stage (encode per image, trunk, head, total; p50/p99), eager and "
-              "compiled, for the tiny preset and its ACT baseline (or --ckpt; --paper adds the paper preset)",
+              "compiled, for the tiny preset and its ACT baseline (or --ckpt; --paper adds the paper preset); the same "
+              "as `ssm-vla vla bench`, which needs no ROS",
 }
 # Each benchmark's module and function (imported on use: some need ROS, torch or the simulator, none need all).
 RUNNERS = {
@@ -25,7 +27,7 @@ RUNNERS = {
     "executor": ("ssm_vla_policy.cli.bench_executor", "bench_executor"),
     "record": ("ssm_vla_policy.cli.bench_record", "run"),
     "transport": ("ssm_vla_policy.cli.bench_transport", "run"),
-    "policy": ("ssm_vla_policy.cli.bench_policy", "bench_policy_command"),
+    "policy": ("ssm_vla.cli.vla_commands", "bench"),
 }
 
 
@@ -51,10 +53,5 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--priority", type=int, default=50,
                         help="executor: SCHED_FIFO priority its processes run at (chrt), its control thread 10 above; "
                              "0 = normal (default 50)")
-    parser.add_argument("--ckpt", help="policy: a trained VLA run instead of the presets (random weights)")
-    parser.add_argument("--paper", action="store_true", help="policy: also the paper preset (CPU cost only)")
-    parser.add_argument("--iterations", type=int, default=50, help="policy: timed decisions per policy (default 50)")
-    parser.add_argument("--threads", type=int, default=0, help="policy: torch threads (default: torch's)")
-    parser.add_argument("--device", default="cpu", help="policy: torch device (default cpu)")
-    parser.add_argument("--no-compile", action="store_true", help="policy: eager only (torch.compile takes ~20 s)")
+    add_bench_arguments(parser, prefix="policy: ")
     parser.set_defaults(handler=_handler)
