@@ -34,6 +34,7 @@ setup(
         "ssm_vla.cli": [
             "bench = ssm_vla_policy.cli.bench_commands:register",
             "collect = ssm_vla_policy.cli.collect_command:register",
+            "compare = ssm_vla_policy.cli.compare_command:register",
             "demo = ssm_vla_policy.cli.graph_commands:register_demo",
             "doctor = ssm_vla_policy.cli.doctor:register",
             "eval = ssm_vla_policy.cli.eval_command:register",

@@ -1,0 +1,99 @@
+"""Evaluation runs side by side: only runs of the same episodes compare; rates carry intervals; paired tests."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from cli_helpers import single_json_object, ssm_vla
+from ssm_vla_policy.eval_comparison import (
+    ComparisonError,
+    compare,
+    load_run,
+    markdown,
+    mcnemar_exact_p,
+    wilson_interval,
+    write_bars,
+)
+
+TASKS = ("open_drawer", "lift_blue_block")
+
+
+def eval_dir(root, name, solved, variant="A", seeds=range(100000, 100008), time_limit=20.0):
+    """An `ssm-vla eval --out` directory of single-task episodes; `solved`: the seeds whose episode succeeded."""
+    chains, per_task = [], {}
+    for i, seed in enumerate(seeds):
+        task = TASKS[i % 2]
+        success = seed in solved
+        chains.append({"seed": seed, "tasks": [task], "completed": int(success),
+                       "subtasks": [{"task": task, "instruction": task, "success": success, "sim_s": 5.0}]})
+        t = per_task.setdefault(task, {"episodes": 0, "successes": 0})
+        t["episodes"] += 1
+        t["successes"] += success
+    summary = {"variant": variant, "chain_length": 1, "timing": "lockstep", "policy_latency_s": 0.05,
+               "time_limit_s": time_limit, "seed": seeds[0], "checkpoint": f"/runs/{name}",
+               "avg_len": sum(c["completed"] for c in chains) / len(chains), "success_after": [0.0],
+               "per_task": per_task, "chain_results": chains}
+    out = root / name
+    out.mkdir()
+    (out / "eval.json").write_text(json.dumps(summary))
+    return out
+
+
+def test_runs_of_the_same_episodes_give_per_task_counts_totals_and_a_paired_test(tmp_path):
+    ref = load_run(eval_dir(tmp_path, "full", solved={100000, 100001, 100002, 100003, 100004, 100005}))
+    other = load_run(eval_dir(tmp_path, "ablation", solved={100000}))
+    table = compare([ref, other])
+    full, ablation = table["runs"]
+    assert (full["successes"], full["episodes"], ablation["successes"]) == (6, 8, 1)
+    assert full["per_task"]["open_drawer"] == {"successes": 3, "episodes": 4}
+    assert ablation["against_reference"] == {"reference": "full", "only_this_solved": 0,
+                                             "only_reference_solved": 5, "mcnemar_p": 0.0625}
+    text = markdown(table)
+    assert "| `open_drawer` | 3 / 4 | 1 / 4 |" in text and "p = 0.062" in text
+
+
+def test_runs_under_another_protocol_are_refused_naming_the_setting(tmp_path):
+    runs = [load_run(eval_dir(tmp_path, "a", set())), load_run(eval_dir(tmp_path, "b", set(), variant="D"))]
+    with pytest.raises(ComparisonError, match="differ in variant: a 'A', b 'D'"):
+        compare(runs)
+
+
+def test_runs_of_other_episodes_are_refused(tmp_path):
+    runs = [load_run(eval_dir(tmp_path, "a", set())),
+            load_run(eval_dir(tmp_path, "b", set(), seeds=range(100000, 100006)))]
+    with pytest.raises(ComparisonError, match="did not attempt the same episodes: 2 only in a"):
+        compare(runs)
+
+
+def test_a_directory_without_an_evaluation_is_named(tmp_path):
+    with pytest.raises(ComparisonError, match=f"{tmp_path / 'eval.json'}: no such file"):
+        load_run(tmp_path)
+
+
+@pytest.mark.parametrize("successes,n,expected", [(0, 20, (0.0, 0.1611)), (20, 20, (0.8389, 1.0)),
+                                                  (10, 20, (0.2993, 0.7007))])
+def test_the_wilson_interval_matches_the_published_values(successes, n, expected):
+    assert wilson_interval(successes, n) == pytest.approx(expected, abs=1e-4)
+
+
+@pytest.mark.parametrize("only_a,only_b,p", [(0, 0, 1.0), (0, 6, 0.03125), (3, 3, 1.0), (1, 9, 0.021484375)])
+def test_the_exact_mcnemar_p_is_the_two_sided_binomial_tail(only_a, only_b, p):
+    assert mcnemar_exact_p(only_a, only_b) == pytest.approx(p)
+
+
+def test_the_figure_is_written(tmp_path):
+    table = compare([load_run(eval_dir(tmp_path, "a", {100000})), load_run(eval_dir(tmp_path, "b", {100001}))])
+    assert write_bars(table, tmp_path / "fig" / "compare.png").stat().st_size > 5000
+
+
+def test_ssm_vla_compare_prints_the_table_and_refuses_a_mismatch_in_one_line(tmp_path):
+    a, b = eval_dir(tmp_path, "a", {100000}), eval_dir(tmp_path, "b", {100001, 100002})
+    done = ssm_vla("compare", str(a), str(b), "--names", "tiny,act", "--figure", str(tmp_path / "c.png"), "--json")
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = single_json_object(done.stdout)
+    assert [r["name"] for r in result["runs"]] == ["tiny", "act"] and (tmp_path / "c.png").exists()
+    c = eval_dir(tmp_path, "c", set(), time_limit=30.0)
+    refused = ssm_vla("compare", str(a), str(c))
+    assert refused.returncode == 2 and "differ in time_limit_s" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1, refused.stderr
