@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import threading
 import time
+import traceback
 from collections import deque
 from dataclasses import dataclass
 
@@ -172,11 +173,15 @@ class PolicyNode(LifecycleNode):
         self._publish_status()
         try:
             self._load()
-        except NodeConfigError as exc:
-            self._configure_error = str(exc)
-            self._state, self._message = PolicyStatus.STATE_ERROR, str(exc)
+        except Exception as exc:  # noqa: BLE001 - rclpy would swallow it into a bare ERROR transition: say why
+            known = isinstance(exc, NodeConfigError)
+            self._configure_error = str(exc) if known else f"checkpoint {self._checkpoint!r}: loading failed: " \
+                                                            f"{type(exc).__name__}: {exc}"
+            self._state, self._message = PolicyStatus.STATE_ERROR, self._configure_error
+            if not known:
+                self.get_logger().error(traceback.format_exc())
             if not self._settings.autostart:  # with autostart the exit line says it
-                self.get_logger().error(f"configure failed: {exc}")
+                self.get_logger().error(f"configure failed: {self._configure_error}")
             self._publish_status()
             return TransitionCallbackReturn.FAILURE
         self._stop = threading.Event()
