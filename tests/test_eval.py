@@ -74,6 +74,12 @@ def test_a_plan_that_cannot_run_is_refused_naming_why(kwargs, message):
         plan_chains(**args)
 
 
+def test_an_unknown_aggregation_is_refused_in_one_line_before_any_graph_starts():
+    done = ssm_vla("eval", "--aggregation", "average", "--chains", "1", timeout=60)
+    assert done.returncode == 2 and "--aggregation must be one of replace, temporal_ensemble, first_k" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
 def test_the_replan_schedule_answers_the_first_observation_then_every_nth():
     schedule = ReplanSchedule(3)
     assert [schedule.due() for _ in range(7)] == [True, False, False, True, False, False, True]

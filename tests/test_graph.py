@@ -34,6 +34,12 @@ def test_the_robot_model_is_optional_and_never_stops_the_graph():
     assert build_graph(GraphOptions(profile="robot")).node("robot_state").required is False
 
 
+def test_the_executor_combines_chunks_its_own_way_unless_an_aggregation_is_asked_for():
+    assert "aggregation" not in build_graph(GraphOptions(profile="sim")).node("executor").parameters
+    graph = build_graph(GraphOptions(profile="sim", aggregation="temporal_ensemble"))
+    assert graph.node("executor").parameters["aggregation"] == "temporal_ensemble"
+
+
 def test_record_adds_the_recorder_with_its_output_directory():
     graph = build_graph(GraphOptions(profile="robot", record=True, bag_dir="/data/bags"))
     assert graph.node("recorder").parameters == {"output_dir": "/data/bags", "compression": "zstd"}

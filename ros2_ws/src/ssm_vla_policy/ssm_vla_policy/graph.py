@@ -84,6 +84,7 @@ class GraphOptions:
     # the flow head's starting noise: "zero" (11/20 against 3/20 sampled on variant B's tuning seeds) or "sampled"
     flow_noise: str = "zero"
     policy_threads: int = 0  # torch threads of the policy; 0: torch's default
+    aggregation: str = ""  # how the executor combines overlapping chunks (replace, temporal_ensemble, first_k); "": its default
     # the robot cell's params file (config/robot.yaml explains it); empty: the shipped robot.yaml for the robot
     # profile, none for the sim (whose cell is the code's defaults, which robot.yaml ships)
     cell_params: str = ""
@@ -146,6 +147,8 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         # state; the same command stream on every run, whatever the machine's load.
         latency = 0.0 if options.expert_policy else options.policy_latency_s
         executor_parameters["lockstep_chunk_delay_s"] = round(latency + 2 * DRIVER_PERIOD_S, 6)
+    if options.aggregation:
+        executor_parameters["aggregation"] = options.aggregation
     if options.profile == "robot":
         executor_parameters["realtime_priority"] = ROBOT_CONTROL_PRIORITY
     nodes.append(NodeSpec("ssm_vla_policy", "executor", "executor", executor_parameters, remappings=executor_remaps))

@@ -59,7 +59,22 @@ def _run_identity(args: argparse.Namespace) -> dict:
     return {"policy": args.policy, "checkpoint": args.checkpoint_path, "variant": args.variant,
             "timing": args.timing, "latency_s": args.latency, "replan_every": args.replan_every,
             "flow_noise": args.flow_noise,
-            "time_limit_s": args.time_limit, "instructions": _instructions(args.instructions)}
+            "time_limit_s": args.time_limit, "instructions": _instructions(args.instructions),
+            # only when asked for: runs made before the option existed used the executor's default and resume as such
+            **({"aggregation": args.aggregation} if args.aggregation else {})}
+
+
+def _executor_default(name: str):
+    from ssm_vla_policy.execution.executor_core import ExecutorConfig  # pinocchio and ruckig: only when running
+
+    return getattr(ExecutorConfig, name)
+
+
+def _check_aggregation(text: str) -> None:
+    from ssm_vla_policy.execution.aggregation import AGGREGATION_MODES
+
+    if text and text not in AGGREGATION_MODES:
+        raise CliError(f"--aggregation must be one of {', '.join(AGGREGATION_MODES)}, got {text!r}", exit_code=2)
 
 
 def _chain_record(chain) -> dict:
@@ -94,7 +109,7 @@ def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
                         expert_policy=expert, checkpoint="" if expert else args.checkpoint_path,
                         device=args.device, camera_size=camera_size, policy_latency_s=args.latency,
                         replan_every=args.replan_every, policy_threads=args.threads, flow_noise=args.flow_noise,
-                        robot_model=False)
+                        aggregation=args.aggregation, robot_model=False)
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:
@@ -103,6 +118,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
 
     if args.chains < 1 or args.chain_length < 1 or args.workers < 1:
         raise CliError("--chains, --chain-length and --workers must be at least 1", exit_code=2)
+    _check_aggregation(args.aggregation)
     args.checkpoint_path = ""
     if args.policy == "model":
         checkpoint, camera_size = policy_for_graph(args.checkpoint)
@@ -185,6 +201,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         "policy": args.policy, "checkpoint": args.checkpoint_path or None,
         "timing": args.timing, "policy_latency_s": args.latency if args.policy == "model" else None,
         "replan_every": args.replan_every, "flow_noise": args.flow_noise,
+        "aggregation": args.aggregation or _executor_default("aggregation"),
         "time_limit_s": args.time_limit,
         **(figures.latency() if figures else {}),
         "late_chunk_holds": figures.late_chunk_holds if figures else None,
@@ -257,6 +274,10 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                                                                     "checkpoint's default)")
     parser.add_argument("--flow-noise", choices=["sampled", "zero"], default=GraphOptions.flow_noise,
                         help="the flow head's starting noise (policy_node's flow_noise)")
+    parser.add_argument("--aggregation", default="",
+                        help="how the executor combines overlapping chunks (its `aggregation` parameter; default: "
+                             "the executor's, replace): replace, temporal_ensemble (ACT's, usually with "
+                             "--replan-every 1) or first_k")
     parser.add_argument("--workers", type=int, default=1,
                         help="graphs run side by side, each on its own ROS domain (for bigger machines; the same "
                              "results as one)")
