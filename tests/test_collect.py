@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -88,6 +89,7 @@ def test_a_resumed_collection_keeps_the_finished_episodes_and_records_only_the_r
     assert more.returncode == 0, more.stderr[-2000:]
     summary = single_json_object(more.stdout)
     assert summary["resumed_episodes"] == 1 and summary["episodes"] == summary["planned"] == 2
+    assert summary["ros_domain"] != int(os.environ["ROS_DOMAIN_ID"])  # a graph of its own: never two on one domain
     assert [b["seed"] for b in summary["bags"]] == [0, 1] and summary["bags"][0] == first["bags"][0]
     assert len([p for p in out.iterdir() if p.name.startswith("episode_")]) == 2
 

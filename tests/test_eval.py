@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
@@ -139,8 +140,12 @@ def test_the_harness_scores_the_scripted_experts_chains_resumes_and_runs_graphs_
     assert report["resumed_chains"] == 1 and report["chains"] == 2
     # the latency covers both runs' chunks, and a rerun with nothing left to do keeps it
     assert report["chunks"] > single_json_object(first.stdout)["chunks"] > 0
+    # each run's graph on a ROS domain of its own, not this process's: two evaluations side by side never meet
+    own = int(os.environ["ROS_DOMAIN_ID"])
+    assert len(report["ros_domains"]) == 1 and report["ros_domains"][0] != own
     again = single_json_object(ssm_vla(*args, "--chains", "2", timeout=600).stdout)
     assert again["resumed_chains"] == 2 and again["chunks"] == report["chunks"]
+    assert again["ros_domains"] == [] and again["logs"] == ""  # nothing left to run: no graph started
     assert again["latency_p99_ms"] == report["latency_p99_ms"]
     chains = report["chain_results"]
     assert report["avg_len"] == pytest.approx(np.mean([c["completed"] for c in chains]))
@@ -156,8 +161,9 @@ def test_the_harness_scores_the_scripted_experts_chains_resumes_and_runs_graphs_
     parallel = ssm_vla(*args[:-3], "--out", str(tmp_path / "parallel"), "--json", "--chains", "2", "--workers", "2",
                        timeout=600)
     assert parallel.returncode == 0, parallel.stderr[-2000:]
-    assert [c["subtasks"] for c in single_json_object(parallel.stdout)["chain_results"]] == [
-        c["subtasks"] for c in chains]
+    side_by_side = single_json_object(parallel.stdout)
+    assert [c["subtasks"] for c in side_by_side["chain_results"]] == [c["subtasks"] for c in chains]
+    assert len(set(side_by_side["ros_domains"]) - {own}) == 2
 
 
 def test_an_episode_of_the_model_policy_repeats_exactly_on_a_busier_machine(tmp_path):

@@ -261,6 +261,7 @@ class GraphRun:
     error: str | None  # why the run stopped early (None: every chain ran)
     log_dir: Path
     nodes_seen: list[str]  # node names the operator saw on the graph
+    domain_id: int | None = None  # the ROS domain it ran on (None: ROS_DOMAIN_ID's)
 
 
 def run_chains_on_graph(graph, chains: Sequence[PlannedEpisode], run_dir: Path, limits: EvalLimits | None = None,
@@ -309,18 +310,20 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedEpisode], run_dir: Path, 
     worker.join(30)
     if not run.ok and "error" not in state:
         state["error"] = run.exits[0].describe().splitlines()[0]
-    return GraphRun(done, state["figures"], state.get("error"), supervisor.log_dir, state["nodes"])
+    return GraphRun(done, state["figures"], state.get("error"), supervisor.log_dir, state["nodes"], domain_id)
 
 
 def run_chains_in_parallel(graph, chains: Sequence[PlannedEpisode], run_dir: Path, workers: int,
                            **kwargs) -> list[GraphRun]:
     """`workers` graphs side by side, each on a ROS domain of its own, chain i on graph i % workers. Lock-step
-    makes a chain's outcome independent of which graph ran it (and how fast)."""
+    makes a chain's outcome independent of which graph ran it (and how fast). A single graph gets a domain of its
+    own too: a second evaluation (or collection) started beside it on the same domain would exchange clocks, joint
+    states and chunks with it, and both would score nonsense."""
     from ssm_vla_policy.domains import claim_domain_id
 
-    if workers <= 1:
-        return [run_chains_on_graph(graph, chains, run_dir, **kwargs)]
     own = int(os.environ.get("ROS_DOMAIN_ID", "0") or 0)
+    if workers <= 1:
+        return [run_chains_on_graph(graph, chains, run_dir, domain_id=claim_domain_id(avoid=(own,)), **kwargs)]
     domains: list[int] = []
     for _ in range(workers):
         domains.append(claim_domain_id(avoid=(own, *domains)))

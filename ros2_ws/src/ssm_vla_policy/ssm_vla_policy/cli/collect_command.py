@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import threading
 import time
@@ -11,6 +12,7 @@ from pathlib import Path
 
 from ssm_vla.action_space import ACTION_SPACES, DEFAULT_ACTION_SPACE
 from ssm_vla.cli.output import CliError, CommandResult, require_simulator
+from ssm_vla_policy.domains import claim_domain_id
 from ssm_vla_policy.graph import GraphOptions, build_graph
 from ssm_vla_policy.resumable import ResumableRun, SettingsMismatch
 
@@ -91,6 +93,9 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     episodes = [e for e in planned if (e.seed, e.tasks) not in done]
     if not episodes:  # every planned episode is journalled: nothing to record, no graph to start
         return _summary(args, out, previous, planned, [], 0.0, {"note": "nothing left to record"}, logs="")
+    # A domain of its own: another collection or evaluation on the same domain would exchange clocks, joint states
+    # and chunks with this graph, and its bags would record both.
+    os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id(avoid=(int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),)))
     options = GraphOptions(profile="sim", timing_mode="lockstep", record=True, bag_dir=str(out.resolve()),
                            expert_policy=True, action_space=args.action_space, scene_variant=args.variant,
                            camera_size=args.camera_size, robot_model=False)
@@ -172,6 +177,7 @@ def _summary(args: argparse.Namespace, out: Path, previous: list[dict], planned:
         "action_space": args.action_space, "variant": args.variant,
         "bags": records,
         "logs": logs,
+        "ros_domain": int(os.environ["ROS_DOMAIN_ID"]) if logs else None,  # the graph's own (ROS_DOMAIN_ID=N to watch)
         **result,
     }
     (out / "collect.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")

@@ -175,11 +175,14 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         bar.update(1)
         bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
 
+    runs = []  # every planned chain already in `out`: nothing to run, no graph to start
     try:
-        runs = run_chains_in_parallel(graph, todo, run_dir, args.workers,
-                                      limits=EvalLimits(sim_s_per_subtask=args.time_limit),
-                                      policy=args.policy == "model", capture=report_dir is not None, on_chain=finished,
-                                      on_subtask=keep_rollout, echo=sys.stderr if args.verbose else None)
+        if todo:
+            runs = run_chains_in_parallel(graph, todo, run_dir, args.workers,
+                                          limits=EvalLimits(sim_s_per_subtask=args.time_limit),
+                                          policy=args.policy == "model", capture=report_dir is not None,
+                                          on_chain=finished, on_subtask=keep_rollout,
+                                          echo=sys.stderr if args.verbose else None)
     except LookupError as exc:
         raise CliError(str(exc)) from None
     finally:
@@ -193,7 +196,6 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         if todo:
             append_jsonl(out / FIGURES_FILE, dataclasses.asdict(figures))
         figures = merge_figures([RunFigures(**f) for f in read_jsonl(out / FIGURES_FILE)])
-    run = runs[0]
     report = {
         "ok": "error" not in state and len(done) == len(chains),
         **summary(done, args.chain_length),
@@ -209,7 +211,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         "wall_s": round(time.monotonic() - started, 1),
         "resumed_chains": len(previous),
         "chain_results": [_chain_record(c) for c in done],
-        "logs": str(run.log_dir),
+        "logs": str(runs[0].log_dir) if runs else "",
+        "ros_domains": [r.domain_id for r in runs],  # one per graph, each its own (ROS_DOMAIN_ID=N to watch one)
         **{k: v for k, v in state.items() if k == "error"},
     }
     lines = [f"{len(done)}/{len(chains)} chains on variant {args.variant} (seeds {args.seed}..{args.seed + len(chains) - 1}"
@@ -237,7 +240,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         report["report"] = str(page)
         lines.append(f"  report: {page} ({len(rollouts)} rollout GIFs)")
     if "error" in state:
-        lines.append(f"stopped early: {state['error']} (logs: {run.log_dir})")
+        lines.append(f"stopped early: {state['error']} (logs: {report['logs']})")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
