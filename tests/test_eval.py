@@ -290,3 +290,50 @@ def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_
     first, second = run.chains
     assert first.subtasks[0].stalled and not first.subtasks[0].success
     assert second.subtasks[0].success and not second.subtasks[0].stalled
+
+
+@pytest.mark.ros
+def test_an_estop_latched_in_one_chain_ends_it_is_released_and_the_next_chain_runs(tmp_path, ros_node):
+    # Latched, the executor's e-stop froze the arm for every later chain of a run (a tuning run lost 14 of 20
+    # episodes to one). The harness releases it between chains and names it on the subtask it ended.
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from ssm_vla.interface import STACK
+    from ssm_vla_msgs.msg import EpisodeStatus
+    from ssm_vla_policy.evaluation import EvalLimits, run_chains_on_graph
+    from ssm_vla_policy.graph import GraphOptions, build_graph
+    from ssm_vla_ros import qos
+    from std_srvs.srv import Trigger
+
+    graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", expert_policy=True,
+                                     instruction_from_episode=True, robot_model=False))
+    chains = plan_chains(2, 1, "A", 7, ["put_ball_in_box"])
+    estop = ros_node.create_client(Trigger, STACK.estop_service)
+    spinner = SingleThreadedExecutor(context=ros_node.context)
+    spinner.add_node(ros_node)
+    elapsed, failures = [0.0], []
+    ros_node.create_subscription(EpisodeStatus, STACK.episode_status,
+                                 lambda m: elapsed.__setitem__(0, float(m.elapsed_s)), qos.STATUS)
+
+    def latch() -> None:
+        try:
+            while elapsed[0] < 1.0:
+                spinner.spin_once(timeout_sec=0.05)
+            future = estop.call_async(Trigger.Request())
+            spinner.spin_until_future_complete(future, timeout_sec=20.0)
+            assert future.result() is not None and future.result().success
+        except (AssertionError, RuntimeError) as exc:  # reported by the assertion below
+            failures.append(repr(exc))
+
+    latcher = threading.Thread(target=latch, daemon=True)
+    latcher.start()
+    run = run_chains_on_graph(graph, chains, tmp_path / "run", limits=EvalLimits(sim_s_per_subtask=10.0),
+                              policy=False)
+    latcher.join(30.0)
+    spinner.shutdown()
+    assert failures == [] and run.error is None, (failures, run.error)
+    first, second = run.chains
+    assert not first.subtasks[0].success and first.subtasks[0].estop == "e-stop service called"
+    assert second.subtasks[0].success and second.subtasks[0].estop == ""
+    assert summary(run.chains, chain_length=1)["estopped_subtasks"] == 1

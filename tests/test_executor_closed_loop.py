@@ -25,6 +25,7 @@ from ssm_vla.tasks.suite import load_suite
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.ament import find_executable
 from ssm_vla_policy.execution.reference_motions import HORIZON, PERIOD_S, REPLAN_S, SQUARE_DURATION_S, SquareFollower
+from ssm_vla_policy.execution.safety import latched_reason
 from ssm_vla_policy.execution.trajectory import CONTROL_PERIOD_S
 from ssm_vla_ros.chunk_messages import chunk_message
 from std_msgs.msg import Bool
@@ -135,7 +136,10 @@ def test_estop_latches_over_ros_until_released_and_go_home_then_works(processes,
     assert spin_until(ros_node, lambda: bool(motion) and motion[-1].startswith("e-stop"), 20), motion[-3:]
     refused = call("go_home")
     assert not refused.success and "e-stop active" in refused.message
-    assert call("release_estop").success
+    released = call("release_estop")  # says what it released: a sim harness records what froze the arm
+    assert released.success and latched_reason(released.message) == "e-stop service called"
+    again = call("release_estop")
+    assert again.success and latched_reason(again.message) is None and again.message == "no e-stop was latched"
     assert call("go_home").success
     assert spin_until(ros_node, lambda: motion[-1].startswith("going home") or motion[-1].startswith("idle"), 20)
 

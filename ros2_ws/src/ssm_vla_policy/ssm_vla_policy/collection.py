@@ -91,6 +91,10 @@ class Collector(GraphOperator):
             self.call(self._stop, StopRecording.Request(outcome=StopRecording.Request.OUTCOME_FAILURE,
                                                          failure_reason="collection interrupted"), "stop recording")
             raise
+        estop = self.release_estop()  # latched, it would freeze the arm for every later episode
+        if estop:
+            reason = f"{reason}; the executor's e-stop was latched ({estop})" if reason else \
+                f"the executor's e-stop was latched ({estop})"
         outcome = StopRecording.Request.OUTCOME_SUCCESS if success else StopRecording.Request.OUTCOME_FAILURE
         stopped = self.call(self._stop, StopRecording.Request(outcome=outcome, failure_reason=reason),
                              "stop recording")

@@ -20,6 +20,7 @@ class SubtaskResult:
     success: bool
     sim_s: float  # sim time from the subtask's start to its success (or to the time limit)
     stalled: bool = False  # failed because sim time stopped moving (the graph stopped answering), not the time limit
+    estop: str = ""  # the executor's e-stop latched during it (its reason): the arm was frozen from then on
 
 
 @dataclass
@@ -73,6 +74,7 @@ def per_task(chains: Sequence[ChainResult]) -> dict[str, dict]:
 def summary(chains: Sequence[ChainResult], chain_length: int) -> dict:
     return {"chains": len(chains), "chain_length": chain_length,
             "stalled_subtasks": sum(s.stalled for c in chains for s in c.subtasks),
+            "estopped_subtasks": sum(bool(s.estop) for c in chains for s in c.subtasks),
             "avg_len": round(average_length(chains), 4),
             "success_after": [round(r, 4) for r in success_after(chains, chain_length)],
             "per_task": per_task(chains)}

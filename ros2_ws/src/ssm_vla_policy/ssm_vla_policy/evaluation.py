@@ -188,6 +188,7 @@ class Evaluator(GraphOperator):
             if time.monotonic() > deadline or self.stop.is_set():
                 raise OperatorError(f"the arm was not enabled within {timeout_s:.0f} s (the executor's auto_enable)")
             self.spin(0.1)
+        self.wait_for_services((self.release_client,), max(1.0, deadline - time.monotonic()))
 
     def run(self, chain: PlannedEpisode,
             on_subtask: Callable[[SubtaskResult, list[RolloutFrame]], None] = lambda *_: None) -> ChainResult:
@@ -247,6 +248,13 @@ class Evaluator(GraphOperator):
         finally:
             self._counting = False
             self._capture_from_ns = None
+        # A latched e-stop froze the arm for the rest of this chain; the next one starts from a reset scene, so the
+        # harness releases it (a robot's operator would) and says which subtask it ended.
+        estop = self.release_estop()
+        if estop and result.subtasks:
+            result.subtasks[-1].estop = estop
+            self.node.get_logger().warn(f"chain seed {chain.seed}: the executor's e-stop was latched ({estop}): "
+                                        f"subtask {len(result.subtasks)} ended with the arm frozen; released")
         self.spin(0.05)
         self.figures.late_chunk_holds += max(0, self._counter("late_chunk_holds") - late0)
         self.figures.holds += max(0, self._counter("holds") - holds0)

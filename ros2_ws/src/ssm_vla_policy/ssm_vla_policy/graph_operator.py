@@ -13,11 +13,13 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from ssm_vla.interface import STACK
 from ssm_vla_msgs.msg import EpisodeStatus
 from ssm_vla_msgs.srv import ResetEpisode
 from ssm_vla_ros import qos
+from ssm_vla_policy.execution.safety import latched_reason
 
 
 class OperatorError(RuntimeError):
@@ -41,6 +43,7 @@ class GraphOperator:
         self.statuses: deque[EpisodeStatus] = deque(maxlen=1000)  # every one, in order, for whoever consumes them
         self.diagnostics: dict[str, DiagnosticStatus] = {}  # newest status by name
         self.reset_client = self.node.create_client(ResetEpisode, STACK.reset_episode_service)
+        self.release_client = self.node.create_client(Trigger, STACK.release_estop_service)
         self._instruction = self.node.create_publisher(String, STACK.instruction, qos.STATUS)
         self.node.create_subscription(EpisodeStatus, STACK.episode_status, self._on_status, qos.STATUS_BUFFERED)
         self.node.create_subscription(DiagnosticArray, STACK.diagnostics, self._on_diagnostics, qos.STATUS_BUFFERED)
@@ -88,6 +91,11 @@ class GraphOperator:
 
     def say(self, text: str) -> None:
         self._instruction.publish(String(data=text))
+
+    def release_estop(self) -> str | None:
+        """Release the executor's e-stop, as a sim harness does between episodes (a new episode starts from a reset
+        scene); the reason it was latched by, or None when it was not."""
+        return latched_reason(self.call(self.release_client, Trigger.Request(), "release the e-stop").message)
 
     def reset(self, tasks, seed: int, variant: str, instructions=()):
         """Start an episode (saying `instructions`, one per task, instead of the suite's); its first EpisodeStatus

@@ -221,6 +221,9 @@ def _handler(args: argparse.Namespace) -> CommandResult:
              "  success after 1..k: " + ", ".join(f"{r:.2f}" for r in report["success_after"])]
     lines += [f"  {task:<28} {t['successes']}/{t['episodes']} ({t['success']:.2f})"
               for task, t in report["per_task"].items()]
+    if report["estopped_subtasks"]:
+        lines.append(f"  {report['estopped_subtasks']} subtask(s) ended with the executor's e-stop latched (the arm "
+                     "frozen; released before the next chain): see each subtask's `estop` in eval.json")
     if report["stalled_subtasks"]:
         lines.append(f"  {report['stalled_subtasks']} subtask(s) failed because the graph stopped answering (stalled: "
                      "sim time stuck; see the node logs)")

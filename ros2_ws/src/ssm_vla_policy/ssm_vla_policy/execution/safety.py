@@ -297,6 +297,16 @@ class Watchdog:
         return None
 
 
+# The executor's release_estop answer when an e-stop was latched, followed by its reason: a sim harness that
+# releases it between episodes reads from it what stopped the arm (`latched_reason`).
+RELEASED_LATCHED = "e-stop released (the arm holds until a new chunk or go_home); it was latched by: "
+
+
+def latched_reason(release_message: str) -> str | None:
+    """The e-stop's reason from a release_estop answer, or None when none was latched."""
+    return release_message[len(RELEASED_LATCHED):] if release_message.startswith(RELEASED_LATCHED) else None
+
+
 class EStop:
     """A latching e-stop: once triggered it stays active until release() is called.
 

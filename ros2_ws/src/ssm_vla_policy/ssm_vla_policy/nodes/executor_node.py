@@ -25,6 +25,7 @@ from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_policy.execution.control_loop import ControlLoop, freeze_startup_objects
 from ssm_vla_policy.execution.executor_core import ExecutorCore, State
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity
+from ssm_vla_policy.execution.safety import RELEASED_LATCHED
 from ssm_vla_policy.execution.state_input import state_times
 from ssm_vla_policy.parameters import ExecutorParameters
 from ssm_vla_ros import qos
@@ -243,8 +244,12 @@ class ExecutorNode(Node):
 
     def _on_release(self, request, response):
         with self._core_lock:
+            reason = self._core.safety.estop.reason
             self._core.release_estop()
-        response.success, response.message = True, "e-stop released; the arm holds until a new chunk or go_home"
+        response.success = True
+        response.message = f"{RELEASED_LATCHED}{reason}" if reason else "no e-stop was latched"
+        if reason:
+            self.get_logger().warn(f"e-stop released by a service call; it was latched by: {reason}")
         return response
 
     def _on_home(self, request, response):
