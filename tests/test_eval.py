@@ -294,8 +294,8 @@ def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_
 
 @pytest.mark.ros
 def test_an_estop_latched_in_one_chain_ends_it_is_released_and_the_next_chain_runs(tmp_path, ros_node):
-    # Latched, the executor's e-stop froze the arm for every later chain of a run (a tuning run lost 14 of 20
-    # episodes to one). The harness releases it between chains and names it on the subtask it ended.
+    # Latched, the executor's e-stop froze the arm for every later chain of a run (a tuning run lost the last 6 of
+    # its 20 episodes to one). The harness releases it between chains and names it on the subtask it ended.
     import threading
 
     from rclpy.executors import SingleThreadedExecutor
