@@ -237,6 +237,49 @@ def test_a_stalled_subtask_fails_and_is_counted_apart_from_the_time_limit():
     assert report["stalled_subtasks"] == 1 and report["avg_len"] == 0.0
 
 
+def _expert_chains_with_a_fault(tmp_path, ros_node, inject, limits, on_subtask=lambda *_: None):
+    """Two put_ball_in_box chains of the scripted expert through the lock-step graph; `inject(ros_node, spin)` runs
+    on a thread of its own once the first chain is 1 s of sim time in (`spin(future)` waits for a call of its own).
+    Returns the GraphRun; what `inject` raised is asserted absent."""
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from ssm_vla.interface import STACK
+    from ssm_vla_msgs.msg import EpisodeStatus
+    from ssm_vla_policy.evaluation import run_chains_on_graph
+    from ssm_vla_policy.graph import GraphOptions, build_graph
+    from ssm_vla_ros import qos
+
+    graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", expert_policy=True,
+                                     instruction_from_episode=True, robot_model=False))
+    chains = plan_chains(2, 1, "A", 7, ["put_ball_in_box"])
+    spinner = SingleThreadedExecutor(context=ros_node.context)
+    spinner.add_node(ros_node)
+    elapsed, failures = [0.0], []
+    ros_node.create_subscription(EpisodeStatus, STACK.episode_status,
+                                 lambda m: elapsed.__setitem__(0, float(m.elapsed_s)), qos.STATUS)
+
+    def spin(future) -> None:
+        spinner.spin_until_future_complete(future, timeout_sec=20.0)
+        assert future.result() is not None, "no answer"
+
+    def injector() -> None:
+        try:
+            while elapsed[0] < 1.0:
+                spinner.spin_once(timeout_sec=0.05)
+            inject(ros_node, spin)
+        except (AssertionError, RuntimeError) as exc:  # reported by the assertion below
+            failures.append(repr(exc))
+
+    thread = threading.Thread(target=injector, daemon=True)
+    thread.start()
+    run = run_chains_on_graph(graph, chains, tmp_path / "run", limits=limits, policy=False, on_subtask=on_subtask)
+    thread.join(30.0)
+    spinner.shutdown()
+    assert failures == [] and run.error is None, (failures, run.error)
+    return run
+
+
 @pytest.mark.ros
 def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_chain_runs(tmp_path, ros_node):
     # The bridge stops publishing joint states mid-episode: the executor then sends nothing, and lock-step sim time
@@ -245,48 +288,24 @@ def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_
     import threading
 
     from rcl_interfaces.srv import SetParameters
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from ssm_vla.interface import STACK
-    from ssm_vla_msgs.msg import EpisodeStatus
-    from ssm_vla_policy.evaluation import EvalLimits, run_chains_on_graph
-    from ssm_vla_policy.graph import GraphOptions, build_graph
-    from ssm_vla_ros import qos
+    from ssm_vla_policy.evaluation import EvalLimits
 
-    graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", expert_policy=True,
-                                     instruction_from_episode=True, robot_model=False))
-    chains = plan_chains(2, 1, "A", 7, ["put_ball_in_box"])
-    setter = ros_node.create_client(SetParameters, "/piper_sim_bridge/set_parameters")
-    spinner = SingleThreadedExecutor(context=ros_node.context)
-    spinner.add_node(ros_node)
-    elapsed, stalled, failures = [0.0], threading.Event(), []
-    ros_node.create_subscription(EpisodeStatus, STACK.episode_status,
-                                 lambda m: elapsed.__setitem__(0, float(m.elapsed_s)), qos.STATUS)
+    stalled = threading.Event()
 
-    def set_fault(value: str) -> None:
-        future = setter.call_async(SetParameters.Request(
-            parameters=[Parameter("fault_joint_states", value=value).to_parameter_msg()]))
-        spinner.spin_until_future_complete(future, timeout_sec=20.0)
-        assert future.result() is not None and future.result().results[0].successful
+    def drop_joint_states_until_stalled(node, spin) -> None:
+        setter = node.create_client(SetParameters, "/piper_sim_bridge/set_parameters")
+        for value in ("drop", ""):
+            future = setter.call_async(SetParameters.Request(
+                parameters=[Parameter("fault_joint_states", value=value).to_parameter_msg()]))
+            spin(future)
+            assert future.result().results[0].successful
+            if value:
+                stalled.wait(120.0)
 
-    def inject() -> None:
-        try:
-            while elapsed[0] < 1.0 and not stalled.is_set():
-                spinner.spin_once(timeout_sec=0.05)
-            set_fault("drop")
-            stalled.wait(120.0)
-            set_fault("")
-        except (AssertionError, RuntimeError) as exc:  # reported by the assertion below
-            failures.append(repr(exc))
-
-    injector = threading.Thread(target=inject, daemon=True)
-    injector.start()
-    run = run_chains_on_graph(graph, chains, tmp_path / "run", limits=EvalLimits(sim_s_per_subtask=20.0,
-                                                                                 stall_wall_s=5.0),
-                              policy=False, on_subtask=lambda _, sub, __: sub.stalled and stalled.set())
-    injector.join(30.0)
-    spinner.shutdown()
-    assert failures == [] and run.error is None, (failures, run.error)
+    run = _expert_chains_with_a_fault(tmp_path, ros_node, drop_joint_states_until_stalled,
+                                      EvalLimits(sim_s_per_subtask=20.0, stall_wall_s=5.0),
+                                      on_subtask=lambda _, sub, __: sub.stalled and stalled.set())
     first, second = run.chains
     assert first.subtasks[0].stalled and not first.subtasks[0].success
     assert second.subtasks[0].success and not second.subtasks[0].stalled
@@ -296,43 +315,16 @@ def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_
 def test_an_estop_latched_in_one_chain_ends_it_is_released_and_the_next_chain_runs(tmp_path, ros_node):
     # Latched, the executor's e-stop froze the arm for every later chain of a run (a tuning run lost the last 6 of
     # its 20 episodes to one). The harness releases it between chains and names it on the subtask it ended.
-    import threading
-
-    from rclpy.executors import SingleThreadedExecutor
     from ssm_vla.interface import STACK
-    from ssm_vla_msgs.msg import EpisodeStatus
-    from ssm_vla_policy.evaluation import EvalLimits, run_chains_on_graph
-    from ssm_vla_policy.graph import GraphOptions, build_graph
-    from ssm_vla_ros import qos
+    from ssm_vla_policy.evaluation import EvalLimits
     from std_srvs.srv import Trigger
 
-    graph = build_graph(GraphOptions(profile="sim", timing_mode="lockstep", expert_policy=True,
-                                     instruction_from_episode=True, robot_model=False))
-    chains = plan_chains(2, 1, "A", 7, ["put_ball_in_box"])
-    estop = ros_node.create_client(Trigger, STACK.estop_service)
-    spinner = SingleThreadedExecutor(context=ros_node.context)
-    spinner.add_node(ros_node)
-    elapsed, failures = [0.0], []
-    ros_node.create_subscription(EpisodeStatus, STACK.episode_status,
-                                 lambda m: elapsed.__setitem__(0, float(m.elapsed_s)), qos.STATUS)
+    def latch_the_estop(node, spin) -> None:
+        future = node.create_client(Trigger, STACK.estop_service).call_async(Trigger.Request())
+        spin(future)
+        assert future.result().success
 
-    def latch() -> None:
-        try:
-            while elapsed[0] < 1.0:
-                spinner.spin_once(timeout_sec=0.05)
-            future = estop.call_async(Trigger.Request())
-            spinner.spin_until_future_complete(future, timeout_sec=20.0)
-            assert future.result() is not None and future.result().success
-        except (AssertionError, RuntimeError) as exc:  # reported by the assertion below
-            failures.append(repr(exc))
-
-    latcher = threading.Thread(target=latch, daemon=True)
-    latcher.start()
-    run = run_chains_on_graph(graph, chains, tmp_path / "run", limits=EvalLimits(sim_s_per_subtask=10.0),
-                              policy=False)
-    latcher.join(30.0)
-    spinner.shutdown()
-    assert failures == [] and run.error is None, (failures, run.error)
+    run = _expert_chains_with_a_fault(tmp_path, ros_node, latch_the_estop, EvalLimits(sim_s_per_subtask=10.0))
     first, second = run.chains
     assert not first.subtasks[0].success and first.subtasks[0].estop == "e-stop service called"
     assert second.subtasks[0].success and second.subtasks[0].estop == ""
