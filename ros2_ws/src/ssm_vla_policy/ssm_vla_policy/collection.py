@@ -51,9 +51,9 @@ class Collector(GraphOperator):
     """Drives episodes through a running collection graph, from a node of its own."""
 
     def __init__(self, source: str, action_space: str, control_period_s: float, limits: CollectLimits | None = None,
-                 stop: threading.Event | None = None):
+                 stop: threading.Event | None = None, domain_id: int | None = None):
         self.limits = limits or CollectLimits()
-        super().__init__("ssm_vla_collect", self.limits.service_timeout_s, stop)
+        super().__init__("ssm_vla_collect", self.limits.service_timeout_s, stop, domain_id)
         self.source, self.action_space, self.control_period_s = source, action_space, control_period_s
         self._start = self.node.create_client(StartRecording, STACK.start_recording_service)
         self._stop = self.node.create_client(StopRecording, STACK.stop_recording_service)

@@ -282,11 +282,9 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedEpisode], run_dir: Path, 
     `domain_id`: the ROS domain of this graph and its operator (None: ROS_DOMAIN_ID). Called from the main
     thread, SIGINT/SIGTERM stop the run; from another, the caller stops it through the supervisor it is
     handed (`on_supervisor`)."""
-    from ssm_vla_policy.launcher import process_specs
-    from ssm_vla_policy.supervisor import Supervisor
+    from ssm_vla_policy.launcher import supervisor_for
 
-    environ = dict(os.environ, **({"ROS_DOMAIN_ID": str(domain_id)} if domain_id is not None else {}))
-    supervisor = Supervisor(process_specs(graph, run_dir, environ), log_dir=run_dir / "logs", echo=echo)
+    supervisor = supervisor_for(graph, run_dir, echo=echo, domain_id=domain_id)
     on_supervisor(supervisor)
     stop = threading.Event()
     done: list[ChainResult] = []

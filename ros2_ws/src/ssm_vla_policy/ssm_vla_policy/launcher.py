@@ -66,6 +66,10 @@ def process_specs(graph: Graph, run_dir: Path, environ: dict[str, str] | None = 
     ]
 
 
-def supervisor_for(graph: Graph, run_dir: str | Path, echo: TextIO | None = None) -> Supervisor:
+def supervisor_for(graph: Graph, run_dir: str | Path, echo: TextIO | None = None,
+                   domain_id: int | None = None) -> Supervisor:
+    """The graph's processes under one supervisor, logging to run_dir/logs; `domain_id`: the ROS domain they run
+    on (None: ROS_DOMAIN_ID's)."""
     run_dir = Path(run_dir)
-    return Supervisor(process_specs(graph, run_dir), log_dir=run_dir / "logs", echo=echo)
+    environ = dict(os.environ, **({"ROS_DOMAIN_ID": str(domain_id)} if domain_id is not None else {}))
+    return Supervisor(process_specs(graph, run_dir, environ), log_dir=run_dir / "logs", echo=echo)

@@ -92,10 +92,11 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     # line: it is recorded again, and the old bag stays where it is, marked.
     episodes = [e for e in planned if (e.seed, e.tasks) not in done]
     if not episodes:  # every planned episode is journalled: nothing to record, no graph to start
-        return _summary(args, out, previous, planned, [], 0.0, {"note": "nothing left to record"}, logs="")
+        return _summary(args, out, previous, planned, [], 0.0, {"note": "nothing left to record"}, logs="",
+                        domain=None)
     # A domain of its own: another collection or evaluation on the same domain would exchange clocks, joint states
     # and chunks with this graph, and its bags would record both.
-    os.environ["ROS_DOMAIN_ID"] = str(claim_domain_id(avoid=(int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),)))
+    domain = claim_domain_id(avoid=(int(os.environ.get("ROS_DOMAIN_ID", "0") or 0),))
     options = GraphOptions(profile="sim", timing_mode="lockstep", record=True, bag_dir=str(out.resolve()),
                            expert_policy=True, action_space=args.action_space, scene_variant=args.variant,
                            camera_size=args.camera_size, robot_model=False)
@@ -106,7 +107,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     from ssm_vla_policy.collection import CollectionError, CollectLimits, Collector, collect
     from ssm_vla_policy.launcher import supervisor_for
 
-    supervisor = supervisor_for(graph, out / "run", echo=sys.stderr if args.verbose else None)
+    supervisor = supervisor_for(graph, out / "run", echo=sys.stderr if args.verbose else None, domain_id=domain)
     stop = threading.Event()
     result: dict = {}
     outcomes = []
@@ -114,7 +115,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
 
     def operate() -> None:
         limits = CollectLimits(sim_s_per_task=args.time_limit)
-        collector = Collector("scripted_expert", args.action_space, EXPERT_PERIOD_S, limits, stop=stop)
+        collector = Collector("scripted_expert", args.action_space, EXPERT_PERIOD_S, limits, stop=stop,
+                              domain_id=domain)
         bar = tqdm(total=len(planned), initial=len(previous), unit="episode", desc="collect", file=sys.stderr,
                    disable=args.json)
         try:
@@ -153,12 +155,14 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     elapsed = time.monotonic() - started
     if not run.ok and "error" not in result:
         result["error"] = run.exits[0].describe().splitlines()[0]
-    return _summary(args, out, previous, planned, outcomes, elapsed, result, logs=str(supervisor.log_dir))
+    return _summary(args, out, previous, planned, outcomes, elapsed, result, logs=str(supervisor.log_dir),
+                    domain=domain)
 
 
 def _summary(args: argparse.Namespace, out: Path, previous: list[dict], planned: list, outcomes: list,
-             elapsed: float, result: dict, logs: str) -> CommandResult:
-    """collect.json and the closing lines, over the journalled episodes and this run's."""
+             elapsed: float, result: dict, logs: str, domain: int | None) -> CommandResult:
+    """collect.json and the closing lines, over the journalled episodes and this run's; `domain`: the graph's ROS
+    domain (None: no graph was started)."""
     records = previous + [_record(o) for o in outcomes]
     per_task: dict[str, dict] = {}
     for r in records:
@@ -177,7 +181,7 @@ def _summary(args: argparse.Namespace, out: Path, previous: list[dict], planned:
         "action_space": args.action_space, "variant": args.variant,
         "bags": records,
         "logs": logs,
-        "ros_domain": int(os.environ["ROS_DOMAIN_ID"]) if logs else None,  # the graph's own (ROS_DOMAIN_ID=N to watch)
+        "ros_domain": domain,  # the graph's own (ROS_DOMAIN_ID=N to watch it)
         **result,
     }
     (out / "collect.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
