@@ -178,6 +178,27 @@ def test_after_a_switch_the_arm_rejoins_the_new_chunk():
     assert error[motion.time_s >= 1.6].max() < 1e-3
 
 
+def descent_rows(speed: float, rows: int = 12, period: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Joint 2 descending at `speed` rad/s onto a level it then keeps (a grasp height above the table), joint 2 of HOME
+    being that level."""
+    times = period * np.arange(1, rows + 1)
+    points = np.tile(HOME, (rows, 1))
+    points[:, 1] += np.maximum(0.0, speed * (0.6 - times))
+    return times, points
+
+
+@pytest.mark.parametrize("speed", [0.2, 0.3, 0.4])
+def test_a_descent_that_stops_on_a_row_does_not_pass_below_it(speed):
+    times, points = descent_rows(speed)
+    trajectory = StreamingTrajectory()
+    trajectory.reset(points[0] + (points[0] - points[1]))  # where the row before would have been
+    trajectory.set_waypoints(times, points)
+    motion = run(trajectory, 400)
+    # Measured: within 1e-12 rad of the level. With each row's least-squares slope instead, 0.3 and 0.4 rad/s went
+    # 4.3 and 5.5 mrad under it.
+    assert motion.position[:, 1].min() > HOME[1] - 5e-4
+
+
 def test_after_the_last_waypoint_the_trajectory_rests_on_it():
     trajectory = tracking_sinusoid(1.0)  # ends at full speed: too late to stop there, it comes back
     motion = run(trajectory, 600)

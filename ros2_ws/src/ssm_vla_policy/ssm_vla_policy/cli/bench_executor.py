@@ -28,7 +28,7 @@ def bench_executor_in_process(out: dict) -> None:
     from ssm_vla_policy.execution.chunks import Chunk
     from ssm_vla_policy.execution.executor_core import ExecutorConfig, ExecutorCore, State
     from ssm_vla_policy.execution.reference_motions import (
-        HORIZON, PERIOD_S, REPLAN_S, SQUARE_DURATION_S, delta_chunk_rows)
+        HORIZON, PERIOD_S, REPLAN_S, SQUARE_DURATION_S, SquareFollower, delta_chunk_rows)
     from ssm_vla_policy.execution.safety import SafetyConfig, check_workspace
 
     kinematics = PiperKinematics()
@@ -51,6 +51,7 @@ def bench_executor_in_process(out: dict) -> None:
     core = ExecutorCore(ExecutorConfig(), kinematics=kinematics)
     arm, now, dt = np.array([*HOME_ARM_POSITIONS, 0.03]), 0.0, 0.005
     start, next_send, last_chunk, cycles, plans = kinematics.forward(arm[:6])[:3, 3], 0.0, 0.0, [], []
+    follower = SquareFollower(0.0, start)  # scores the commands alone: an arm that does exactly what it is told
     while now < SQUARE_DURATION_S:
         core.on_joint_state(now, arm)
         if now >= next_send:
@@ -63,7 +64,9 @@ def bench_executor_in_process(out: dict) -> None:
         result = core.cycle(now)
         cycles.append(time.perf_counter() - started)
         arm = result.command if result.command is not None else arm
+        follower.record(now, kinematics.forward(arm[:6])[:3, 3])
         now += dt
+    out["command_tracking_rmse_mm"] = round(follower.rmse() * 1000.0, 3)
     out["cycle_compute_p50_ms"], out["cycle_compute_p99_ms"], out["cycle_compute_max_ms"] = _percentiles_ms(cycles)
     out["chunk_plan_p50_ms"], out["chunk_plan_p99_ms"], _ = _percentiles_ms(plans)
 

@@ -111,6 +111,36 @@ def _fitted_derivatives(times: np.ndarray, points: np.ndarray, half: int) -> tup
     return coefficients[:, 1], 2.0 * coefficients[:, 2]
 
 
+def _shape_preserving(times: np.ndarray, points: np.ndarray, velocity: np.ndarray,
+                      acceleration: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Limit fitted through-states so that the path between rows keeps the rows' shape (Fritsch-Carlson).
+
+    A least-squares slope looks past its row: on the first row of a stretch where a descent stops (a grasp
+    height just above the table) it still points down, and the arm passes below that row before coming back.
+    Measured: 5.5 mrad at 0.4 rad/s with 0.1 s rows, some 3 mm at the tool at half a metre's reach, the size of
+    the dip under the workspace floor that latched an e-stop in an evaluation.
+
+    So each row's velocity keeps the direction of the secants on both sides of it, at most three times the
+    smaller one (monotone cubic Hermite), and is zero where they disagree or one is flat: there the row is a
+    turning point. A turning point's acceleration may only curve away from the side the arm came from, so the
+    arm turns there instead of beyond it. Row 0 has only the secant after it (the arm's own state comes before).
+    """
+    if len(times) < 2:
+        return velocity, acceleration
+    before = np.empty_like(points)  # each row's secant from the row before, and to the row after
+    after = np.zeros_like(points)  # the last row is a stop anyway
+    np.divide(np.diff(points, axis=0), np.diff(times)[:, None], out=after[:-1])
+    before[1:], before[0] = after[:-1], after[0]
+    turning = before * after <= 0.0
+    bound = 3.0 * np.minimum(np.abs(before), np.abs(after))
+    direction = np.sign(after)
+    speed = np.minimum(np.maximum(velocity * direction, 0.0), bound)
+    speed[turning] = 0.0
+    curve = np.sign(after - before)
+    acceleration = np.where(turning, np.maximum(acceleration * curve, 0.0) * curve, acceleration)
+    return speed * direction, acceleration
+
+
 class TrajectoryError(RuntimeError):
     """The trajectory generator cannot follow its input (non-finite state or target, a Ruckig error)."""
 
@@ -407,7 +437,7 @@ class StreamingTrajectory:
         """
         spacing = statistics.median(np.diff(times).tolist()) if len(times) > 1 else 1.0  # np.median: 20 us
         half_window = max(1, round(SMOOTHING_HALF_WINDOW_S / spacing))
-        velocity, acceleration = _local_derivatives(times, points, half_window)
+        velocity, acceleration = _shape_preserving(times, points, *_local_derivatives(times, points, half_window))
         velocity[-1] = acceleration[-1] = 0.0  # arrive at rest on the last waypoint: never overshoot it
         v_max = self._limits.max_velocity * _INSIDE
         a_max = self._limits.max_acceleration * _INSIDE
