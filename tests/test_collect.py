@@ -10,6 +10,7 @@ import pytest
 
 from cli_helpers import single_json_object, ssm_vla
 from ssm_vla.data.bags import open_episode
+from ssm_vla.provenance import code_revision
 from ssm_vla.data.dataset import Dataset, build_dataset, find_bags
 
 pytestmark = pytest.mark.ros
@@ -90,6 +91,7 @@ def test_a_resumed_collection_keeps_the_finished_episodes_and_records_only_the_r
     summary = single_json_object(more.stdout)
     assert summary["resumed_episodes"] == 1 and summary["episodes"] == summary["planned"] == 2
     assert summary["ros_domain"] != int(os.environ["ROS_DOMAIN_ID"])  # a graph of its own: never two on one domain
+    assert summary["code_revisions"] == [code_revision()]  # the code that recorded every episode, resumed ones too
     assert [b["seed"] for b in summary["bags"]] == [0, 1] and summary["bags"][0] == first["bags"][0]
     assert len([p for p in out.iterdir() if p.name.startswith("episode_")]) == 2
 

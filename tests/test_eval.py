@@ -12,6 +12,7 @@ from PIL import Image
 from ssm_vla_policy.eval_report import RolloutFrame, write_html, write_rollout_gif, write_task_bars
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult, average_length, per_task, success_after, summary
 from ssm_vla_policy.evaluation import plan_chains
+from ssm_vla.provenance import code_revision
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_policy.execution.safety import WorkspaceBox
@@ -157,6 +158,9 @@ def test_the_harness_scores_the_scripted_experts_chains_resumes_and_runs_graphs_
         assert outcomes == [True] * c["completed"] + ([False] if c["completed"] < 2 else [])
     lines = (out / "chains.jsonl").read_text().splitlines()
     assert [json.loads(line)["seed"] for line in lines] == [3, 4]
+    # every chain names the code that ran it, and the result every revision among them
+    assert {json.loads(line)["code"] for line in lines} == {code_revision()}
+    assert report["code_revisions"] == [code_revision()]
     # Lock-step repeats exactly, so two graphs side by side give the same chains as one graph did (sim times too).
     parallel = ssm_vla(*args[:-3], "--out", str(tmp_path / "parallel"), "--json", "--chains", "2", "--workers", "2",
                        timeout=600)

@@ -26,6 +26,7 @@ from ssm_vla.lam.train import (
     train_lam,
 )
 from ssm_vla.lam.visualize import visualize
+from ssm_vla.provenance import code_revision
 from synthetic_bags import Recipe, write_episode
 
 pytestmark = pytest.mark.usefixtures(single_thread.__name__)
@@ -82,6 +83,11 @@ def test_a_short_run_writes_checkpoints_curves_and_metrics(trained):
     assert sorted(train_losses(run_dir)) == list(range(1, 21))
     config = json.loads((run_dir / "last" / "config.json").read_text())
     assert config["lam"]["optim"]["total_steps"] == 20 and config["train"]["val_every"] == 10
+
+
+def test_a_run_names_the_code_that_trained_it_in_its_figures_and_each_checkpoint(trained):
+    assert trained.figures["code_revision"] == code_revision()
+    assert json.loads((trained.run_dir / "last" / "trainer.json").read_text())["code"] == code_revision()
 
 
 def test_the_figures_are_all_reported_and_finite(trained):

@@ -11,7 +11,7 @@ Layout of a run directory:
                                  and the name and shape of each optimised parameter, in order
         rng.safetensors          torch's CPU (and CUDA) RNG state, so a resumed run draws what a straight one would
         config.json              {"<family>": its config (e.g. "lam": LamConfig), "train": TrainConfig} as mappings
-        trainer.json             step, epoch, seed, LR-scheduler state, the metrics at that step
+        trainer.json             step, epoch, seed, LR-scheduler state, the metrics at that step, the code revision
       last -> checkpoints/step_0000200     symlink to the last good checkpoint
       metrics.jsonl, curves.png
 

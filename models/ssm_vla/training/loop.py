@@ -34,6 +34,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from ssm_vla.provenance import code_revision
 from ssm_vla.training.checkpoint import CHECKPOINTS, LAST, Checkpoint, flatten_optimizer_state, write_checkpoint
 from ssm_vla.training.config import TrainConfig
 from ssm_vla.training.data import StepBatches, spread, subset_loader
@@ -163,7 +164,8 @@ def run_training(task: TrainingTask, train: TrainConfig, run_dir: str | Path, ch
                                  f"written; last good checkpoint: {last_good or 'none'}")
         tensors, rest = flatten_optimizer_state(optimizer.state_dict(), param_names, params)
         trainer_state = {"step": step, "epoch": step // sampler.per_epoch, "seed": train.seed,
-                         "world_size": dist.world, "scheduler": scheduler.state_dict(), "val": val}
+                         "world_size": dist.world, "scheduler": scheduler.state_dict(), "val": val,
+                         "code": code_revision()}
         return write_checkpoint(run_dir, step, state, tensors, rest, rng_state(), config_mapping, trainer_state,
                                 keep=train.keep_checkpoints)
 
@@ -238,6 +240,7 @@ def run_training(task: TrainingTask, train: TrainConfig, run_dir: str | Path, ch
             "steps": step,
             "total_steps": total,
             "world_size": dist.world,
+            "code_revision": code_revision(),
             "train_windows": len(train_windows),
             "val_windows": len(val_windows),
             "wall_s": round(time.perf_counter() - started, 2),

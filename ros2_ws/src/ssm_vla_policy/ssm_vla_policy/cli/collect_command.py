@@ -51,9 +51,11 @@ def _settings(args: argparse.Namespace, tasks: list[str]) -> dict:
 
 
 def _record(outcome) -> dict:
+    from ssm_vla.provenance import code_revision
+
     return {"bag": outcome.bag, "tasks": list(outcome.episode.tasks), "seed": outcome.episode.seed,
             "success": outcome.success, "reason": outcome.reason, "messages": outcome.messages,
-            "sim_s": round(outcome.sim_s, 2)}
+            "sim_s": round(outcome.sim_s, 2), "code": code_revision()}
 
 
 def _all_tasks() -> list[str]:
@@ -163,6 +165,8 @@ def _summary(args: argparse.Namespace, out: Path, previous: list[dict], planned:
              elapsed: float, result: dict, logs: str, domain: int | None) -> CommandResult:
     """collect.json and the closing lines, over the journalled episodes and this run's; `domain`: the graph's ROS
     domain (None: no graph was started)."""
+    from ssm_vla.provenance import revisions_of
+
     records = previous + [_record(o) for o in outcomes]
     per_task: dict[str, dict] = {}
     for r in records:
@@ -180,6 +184,7 @@ def _summary(args: argparse.Namespace, out: Path, previous: list[dict], planned:
         "real_time_factor": round(sim_s / elapsed, 3) if elapsed else 0.0,
         "action_space": args.action_space, "variant": args.variant,
         "bags": records,
+        "code_revisions": revisions_of(records),  # a resumed run may span several
         "logs": logs,
         "ros_domain": domain,  # the graph's own (ROS_DOMAIN_ID=N to watch it)
         **result,

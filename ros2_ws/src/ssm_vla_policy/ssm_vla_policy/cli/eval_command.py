@@ -82,6 +82,14 @@ def _chain_record(chain) -> dict:
             "subtasks": [vars(s) for s in chain.subtasks]}
 
 
+def _code_revisions(journal: ResumableRun | None, ran_any: bool) -> list[str]:
+    """Every code revision that ran chains of this result: a resumed run may span commits."""
+    from ssm_vla.provenance import code_revision, revisions_of
+
+    found = revisions_of(journal.finished()) if journal is not None else []
+    return sorted(set(found) | ({code_revision()} if ran_any else set()))
+
+
 def _resume(out: Path, identity: dict) -> tuple[ResumableRun, dict]:
     """The run in `out`, and the chains it has done with the same identity, keyed by (seed, tasks)."""
     from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
@@ -139,6 +147,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
 
     from tqdm import tqdm
 
+    from ssm_vla.provenance import code_revision
     from ssm_vla_policy.eval_results import summary
     from ssm_vla_policy.evaluation import RunFigures, merge_figures, run_chains_in_parallel
 
@@ -171,7 +180,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     def finished(result) -> None:
         done.append(result)
         if out is not None:
-            journal.add(_chain_record(result))
+            journal.add({**_chain_record(result), "code": code_revision()})
         bar.update(1)
         bar.set_postfix(avg_len=f"{sum(c.completed for c in done) / len(done):.2f}")
 
@@ -210,6 +219,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         "executor_holds": figures.holds if figures else None,
         "wall_s": round(time.monotonic() - started, 1),
         "resumed_chains": len(previous),
+        "code_revisions": _code_revisions(journal, bool(todo)),
         "chain_results": [_chain_record(c) for c in done],
         "logs": str(runs[0].log_dir) if runs else "",
         "ros_domains": [r.domain_id for r in runs],  # one per graph, each its own (ROS_DOMAIN_ID=N to watch one)
