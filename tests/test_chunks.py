@@ -5,9 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ssm_vla.action_space import actions_from_poses, get_action_space
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, load_description
 from ssm_vla.robot.kinematics import PiperKinematics
-from ssm_vla_policy.execution.chunks import Chunk, ChunkRejected, check_timing, plan_chunk
+from ssm_vla_policy.execution.chunks import (
+    EXACT_REACH,
+    Chunk,
+    ChunkRejected,
+    ReachTolerance,
+    check_timing,
+    plan_chunk,
+)
 
 KIN = PiperKinematics()
 DESCRIPTION = load_description()
@@ -24,8 +32,26 @@ def chunk(actions, space="ee_delta@1", stamp=10.0, period=0.1):
     return Chunk(stamp, space, actions.shape[0], actions.shape[1], period, actions.ravel())
 
 
-def plan(c, workspace=inside):
-    return plan_chunk(c, HOME, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, workspace)
+def plan(c, workspace=inside, reach=EXACT_REACH):
+    return plan_chunk(c, HOME, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, workspace, reach)
+
+
+def on_joint5_limit() -> np.ndarray:
+    q = HOME.copy()
+    q[4] = KIN.upper[4]
+    return q
+
+
+def turn_past_joint5_limit(past_rad: float) -> Chunk:
+    """One ee_delta row from joint5's limit to the pose joint5 `past_rad` further would give."""
+    beyond = on_joint5_limit()
+    beyond[4] += past_rad
+    space = get_action_space("ee_delta@1")
+    return chunk(actions_from_poses(space, KIN.forward(beyond)[None], np.array([0.03]), KIN.forward(on_joint5_limit())))
+
+
+def plan_from_joint5_limit(c, reach):
+    return plan_chunk(c, on_joint5_limit(), KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, inside, reach)
 
 
 def test_a_delta_chunk_moves_the_tool_by_the_deltas():
@@ -61,6 +87,22 @@ def test_joint_chunks_pass_straight_through():
 def test_a_bad_chunk_is_rejected_whole_with_its_reason(c, reason):
     with pytest.raises(ChunkRejected, match=reason.replace("(", r"\(").replace(")", r"\)")):
         plan(c)
+
+
+def test_a_row_a_hair_past_a_joint_limit_is_followed_at_the_nearest_reachable_pose():
+    planned = plan_from_joint5_limit(turn_past_joint5_limit(0.005), ReachTolerance(0.003, 0.0175))
+    assert planned.near_rows == 1
+    assert planned.targets[0, 4] <= KIN.upper[4]  # the joint stays within its limit
+
+
+def test_a_row_past_a_joint_limit_by_more_than_the_tolerance_rejects_the_chunk():
+    with pytest.raises(ChunkRejected, match="step 0: no IK solution .* followed up to 3.0 mm, 1.0 deg"):
+        plan_from_joint5_limit(turn_past_joint5_limit(0.05), ReachTolerance(0.003, 0.0175))
+
+
+def test_without_a_reach_tolerance_only_exact_solutions_are_followed():
+    with pytest.raises(ChunkRejected, match="step 0: no IK solution"):
+        plan_from_joint5_limit(turn_past_joint5_limit(0.005), EXACT_REACH)
 
 
 def test_a_chunk_leaving_the_workspace_is_rejected():

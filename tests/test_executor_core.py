@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from ssm_vla.action_space import actions_from_poses, get_action_space
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla_policy.execution.chunks import Chunk
 from ssm_vla_policy.execution.executor_core import ExecutorConfig, ExecutorCore, State
@@ -423,3 +424,21 @@ def test_after_a_jump_in_the_drivers_stamps_a_restart_takes_the_measured_gripper
     loop.run(0.05)
     assert loop.commands[-1][6] == pytest.approx(0.07)
 
+
+
+def test_a_chunk_row_a_hair_past_a_joint_limit_is_followed_at_the_nearest_pose_and_counted():
+    loop = Loop()
+    loop.arm[4] = loop.core.kinematics.upper[4]  # joint5 on its limit
+    loop.run(0.1)
+    start = loop.core.kinematics.forward(loop.arm[:6])
+    beyond = loop.arm[:6].copy()
+    beyond[4] += 0.005  # the pose 5 mrad past the limit: about 1 mm and 0.3 deg out of reach
+    row = actions_from_poses(get_action_space("ee_delta@1"), loop.core.kinematics.forward(beyond)[None],
+                             np.array([0.03]), start)
+    assert loop.core.on_chunk(loop.now, Chunk(loop.now, "ee_delta@1", 1, 7, 0.1, row.ravel())) is None
+    assert loop.core.counters.rows_at_nearest_pose == 1
+    loop.run(0.3)
+    assert np.all(np.array(loop.commands)[:, 4] <= loop.core.kinematics.upper[4])
+    exact = ExecutorCore(dataclasses.replace(ExecutorConfig(), ik_reach_position_m=0.0, ik_reach_rotation_rad=0.0))
+    exact.on_joint_state(0.0, loop.arm)
+    assert "no IK solution" in exact.on_chunk(0.0, Chunk(0.0, "ee_delta@1", 1, 7, 0.1, row.ravel()))

@@ -123,6 +123,32 @@ def test_ik_never_claims_success_with_a_wrong_pose(kinematics):
     assert any(outcomes) and not all(outcomes)  # both branches were exercised
 
 
+def pose_past_joint5_limit(kinematics, past_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """HOME with joint5 on its upper limit (where IK starts), and the pose joint5 `past_rad` beyond it would give."""
+    on_limit = HOME.copy()
+    on_limit[4] = kinematics.upper[4]
+    beyond = on_limit.copy()
+    beyond[4] += past_rad
+    return on_limit, kinematics.forward(beyond)
+
+
+def test_a_solve_that_stalls_against_a_joint_limit_stops_early(kinematics):
+    on_limit, target = pose_past_joint5_limit(kinematics, 0.01)
+    result = kinematics._solve(target, on_limit, rest=HOME)
+    assert not result.success and result.iterations < 50  # measured: best at iteration 5, stopped 20 later
+    longer = kinematics._solve(target, on_limit, rest=HOME, max_iterations=200)
+    assert longer.position_error == result.position_error  # no better answer was left to find
+
+
+def test_a_near_miss_within_good_enough_skips_the_restarts_and_is_still_no_success(kinematics):
+    on_limit, target = pose_past_joint5_limit(kinematics, 0.01)
+    near = kinematics.inverse(target, on_limit, rest=HOME, good_enough=(0.003, 0.0175))
+    assert not near.success and near.position_error < 0.003
+    assert np.all(kinematics.lower <= near.q) and np.all(near.q <= kinematics.upper)
+    # the same answer as the warm-started solve alone: no restart ran
+    assert np.array_equal(near.q, kinematics._solve(target, on_limit, rest=HOME).q)
+
+
 @pytest.mark.parametrize("x", [0.15, 0.25, 0.35])
 @pytest.mark.parametrize("y", [-0.2, 0.0, 0.2])
 def test_top_down_grasps_are_reachable_just_above_the_table(kinematics, x, y):

@@ -24,12 +24,16 @@ from ssm_vla.robot.description import (
 
 
 RESTARTS = 16  # spread-out postures tried, in a fixed order, when a warm-started solve stalls
+# A solve whose best pose has not improved for this many iterations has stalled (against a joint limit, at a
+# local minimum): it stops there instead of spending all its iterations. Measured on a pose 0.01 rad past joint5's
+# limit: the best was reached within 5 iterations and never bettered in the 195 after.
+STALL_ITERATIONS = 20
 
 
 @dataclass(frozen=True)
 class IKResult:
     success: bool
-    q: np.ndarray  # arm joints (6); the best iterate even on failure, for diagnostics only
+    q: np.ndarray  # arm joints (6); on failure the best iterate: for diagnostics, or a caller taking a near miss
     position_error: float  # metres
     rotation_error: float  # radians
     iterations: int
@@ -87,15 +91,23 @@ class PiperKinematics:
         pin.framesForwardKinematics(self.model, self.data, q)
         return self.data.oMf[self.frame_id(frame)].homogeneous.copy()
 
-    def inverse(self, target: np.ndarray, q_init, frame: str = TCP_FRAME, rest=None, **options) -> IKResult:
+    def inverse(self, target: np.ndarray, q_init, frame: str = TCP_FRAME, rest=None,
+                good_enough: tuple[float, float] | None = None, **options) -> IKResult:
         """Arm joints that put `frame` at `target` (4x4 in base_link).
 
         Warm-started from q_init. A local solve can stall in a local minimum (often against a
         joint limit); then it is restarted from the rest posture and from a fixed set of spread-out
         postures, in order, so the answer is deterministic. A restart's answer can be far from
         q_init: a caller tracking a path should check for the jump.
+
+        `good_enough` (position m, rotation rad): a caller that will take a near miss of that size skips the
+        restarts when the warm-started solve ends within it (still reported as not a success): a target a hair
+        past a joint limit then costs one stalled solve, not seventeen.
         """
         result = self._solve(target, q_init, frame, rest, **options)
+        if good_enough is not None and (result.position_error <= good_enough[0]
+                                        and result.rotation_error <= good_enough[1]):
+            return result
         for start in self._restarts(rest):
             if result.success:
                 break
@@ -130,6 +142,7 @@ class PiperKinematics:
         q_arm = np.clip(np.asarray(q_init, dtype=float), self.lower, self.upper)
         rest = q_arm.copy() if rest is None else np.asarray(rest, dtype=float)
         best = (np.inf, q_arm.copy(), np.inf, np.inf)
+        improved = 0  # the iteration that last bettered the best pose
         for iteration in range(1, max_iterations + 1):
             q = self.full_configuration(q_arm)
             pin.framesForwardKinematics(self.model, self.data, q)
@@ -137,10 +150,12 @@ class PiperKinematics:
             error = pin.log6(current.actInv(goal)).vector  # in the frame's local coordinates
             pos_err, rot_err = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
             cost = pos_err + 0.1 * rot_err
-            if cost < best[0]:
-                best = (cost, q_arm.copy(), pos_err, rot_err)
+            if cost < best[0] - 1e-12:
+                best, improved = (cost, q_arm.copy(), pos_err, rot_err), iteration
             if pos_err < position_tolerance and rot_err < rotation_tolerance:
                 return IKResult(True, q_arm, pos_err, rot_err, iteration)
+            if iteration - improved >= STALL_ITERATIONS:
+                break
             J = pin.computeFrameJacobian(self.model, self.data, q, fid, pin.LOCAL)[:, self._arm_v_index]
             J = pin.Jlog6(current.actInv(goal)) @ J
             JJt = J @ J.T + damping * np.eye(6)
@@ -149,4 +164,4 @@ class PiperKinematics:
             q_arm = np.clip(q_arm + step, self.lower, self.upper)
         _, q_best, pos_err, rot_err = best
         ok = pos_err < position_tolerance and rot_err < rotation_tolerance
-        return IKResult(ok, q_best, pos_err, rot_err, max_iterations)
+        return IKResult(ok, q_best, pos_err, rot_err, iteration)

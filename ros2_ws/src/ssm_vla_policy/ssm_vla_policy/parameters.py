@@ -60,6 +60,8 @@ class ExecutorParameters(WorkspaceParameters):
     first_k: int = mirror(ExecutorConfig, "first_k")
     ensemble_decay: float = mirror(ExecutorConfig, "ensemble_decay")
     max_chunk_age_s: float = mirror(ExecutorConfig, "max_chunk_age_s")
+    ik_reach_position_m: float = mirror(ExecutorConfig, "ik_reach_position_m")
+    ik_reach_rotation_rad: float = mirror(ExecutorConfig, "ik_reach_rotation_rad")
     cycle_trigger: str = param(
         "joint_state", "What runs a control cycle: 'joint_state' (each driver state, 200 Hz; needed for lock-step "
         "sim) or 'timer' (a 200 Hz control thread on absolute deadlines).", choices=CYCLE_TRIGGERS)
@@ -84,7 +86,8 @@ class ExecutorParameters(WorkspaceParameters):
         safety = SafetyConfig(workspace=self.workspace(), **{name: getattr(self, name) for name in _SAFETY_FIELDS})
         return ExecutorConfig(command_period_s=1.0 / self.command_rate_hz, aggregation=self.aggregation,
                               first_k=self.first_k, ensemble_decay=self.ensemble_decay,
-                              max_chunk_age_s=self.max_chunk_age_s, velocity_scale=safety.velocity_scale,
+                              max_chunk_age_s=self.max_chunk_age_s, ik_reach_position_m=self.ik_reach_position_m,
+                              ik_reach_rotation_rad=self.ik_reach_rotation_rad, velocity_scale=safety.velocity_scale,
                               safety=safety)
 
 

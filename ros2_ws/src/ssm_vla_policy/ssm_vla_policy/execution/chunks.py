@@ -3,6 +3,9 @@
 A chunk is accepted whole or not at all: one bad step (unknown space, wrong shape, NaN, too old or
 from the future, an unreachable pose, a pose outside the workspace, a joint jump the arm cannot
 make in one control period) rejects it, with the reason, and nothing of it is executed.
+
+"Unreachable" allows a small residual (`ReachTolerance`): a row IK cannot meet exactly, because it asks a
+millimetre past a joint limit, is followed at the nearest pose the joints reach when that is close enough.
 """
 
 from __future__ import annotations
@@ -31,11 +34,36 @@ class ChunkRejected(ValueError):
 
 
 @dataclass(frozen=True)
+class ReachTolerance:
+    """How close IK's best joints must bring the tool to a row's pose for the row to be followed there.
+
+    0 and 0: only IK's own success (0.5 mm, 0.29 deg) counts. The joints are always within their limits (IK clamps
+    them), and the workspace and step checks judge the pose they do reach, not the one asked for.
+    """
+
+    position_m: float = 0.0
+    rotation_rad: float = 0.0
+
+    @property
+    def good_enough(self) -> tuple[float, float] | None:
+        """For PiperKinematics.inverse: a warm-started near miss this close needs no restarts."""
+        return (self.position_m, self.rotation_rad) if self.position_m > 0 or self.rotation_rad > 0 else None
+
+    def accepts(self, result) -> bool:
+        return result.success or (result.position_error <= self.position_m
+                                  and result.rotation_error <= self.rotation_rad)
+
+
+EXACT_REACH = ReachTolerance()  # IK's own success only
+
+
+@dataclass(frozen=True)
 class PlannedChunk:
     stamp_s: float
     period_s: float
     targets: np.ndarray  # (horizon, 7): joint1..joint6 rad, gripper opening m
     tcp: np.ndarray  # (horizon, 3) TCP positions the targets reach (for visualisation)
+    near_rows: int = 0  # rows IK could not meet exactly, followed at the nearest reachable pose (ReachTolerance)
 
 
 def check_timing(chunk: Chunk, now_s: float, max_age_s: float, max_future_s: float) -> None:
@@ -75,9 +103,11 @@ def plan_chunk(
     max_speed: np.ndarray,
     gripper_max: float,
     workspace_problem: Callable[[np.ndarray], str | None],
+    reach: ReachTolerance = EXACT_REACH,
 ) -> PlannedChunk:
     """Joint targets for every step of a (timing-checked) chunk, or ChunkRejected."""
     space, actions = unpack(chunk)
+    near_rows = 0
     if space.kind == "joint_absolute":
         targets = actions.copy()
     else:
@@ -91,11 +121,13 @@ def plan_chunk(
         targets = np.empty((len(poses), 7))
         q = np.asarray(arm_q_at_stamp, dtype=float)
         for i, pose in enumerate(poses):
-            result = kinematics.inverse(pose, q, rest=HOME_ARM_POSITIONS)
-            if not result.success:
+            result = kinematics.inverse(pose, q, rest=HOME_ARM_POSITIONS, good_enough=reach.good_enough)
+            if not reach.accepts(result):
                 raise ChunkRejected(f"step {i}: no IK solution for the TCP at {np.round(pose[:3, 3], 3).tolist()} "
                                     f"(residual {result.position_error * 1000:.1f} mm, "
-                                    f"{np.degrees(result.rotation_error):.1f} deg)")
+                                    f"{np.degrees(result.rotation_error):.1f} deg; followed up to "
+                                    f"{reach.position_m * 1000:.1f} mm, {np.degrees(reach.rotation_rad):.1f} deg)")
+            near_rows += not result.success
             q = result.q
             targets[i, :6] = q
         targets[:, 6] = actions[:, 6]
@@ -116,4 +148,4 @@ def plan_chunk(
     if too_fast.any():
         i, j = (int(v) for v in np.argwhere(too_fast)[0])
         raise ChunkRejected(f"step {i}: joint{j + 1} would move {steps[i, j]:.3f} rad in {chunk.period_s} s")
-    return PlannedChunk(chunk.stamp_s, chunk.period_s, targets, tcp)
+    return PlannedChunk(chunk.stamp_s, chunk.period_s, targets, tcp, near_rows)

@@ -19,7 +19,14 @@ from ssm_vla.robot.description import HOME_ARM_POSITIONS, RobotDescription, load
 from ssm_vla.robot.kinematics import PiperKinematics
 
 from ssm_vla_policy.execution.aggregation import AGGREGATION_MODES, ChunkAggregator
-from ssm_vla_policy.execution.chunks import Chunk, ChunkRejected, PlannedChunk, check_timing, plan_chunk
+from ssm_vla_policy.execution.chunks import (
+    Chunk,
+    ChunkRejected,
+    PlannedChunk,
+    ReachTolerance,
+    check_timing,
+    plan_chunk,
+)
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity, Verdict, assess
 from ssm_vla_policy.execution.safety import (
     Action,
@@ -68,6 +75,15 @@ class ExecutorConfig:
     max_chunk_age_s: float = bounded(1.0, 0.001, 60.0,
                                      "Refuse chunks whose observation is older than this on arrival (s).")
     max_chunk_future_s: float = 0.05  # clocks disagree a little; more than this is a bug
+    # A policy's row a hair past what the joints reach (measured in A evaluations: residuals of median 1.0 mm and
+    # 0.3 deg, IK's own tolerance being 0.5 mm and 0.29 deg) refused the whole chunk, and the arm then held until the
+    # watchdog. 3 mm is the workspace check's own allowance; 1 deg moves a fingertip 10 cm out 1.7 mm.
+    ik_reach_position_m: float = bounded(
+        0.003, 0.0, 0.02, "A chunk row IK cannot meet exactly is followed at the nearest reachable pose when that "
+        "is within this distance (m) of it, and within ik_reach_rotation_rad; else the chunk is refused.")
+    ik_reach_rotation_rad: float = bounded(
+        0.0175, 0.0, 0.1, "The same for the tool's orientation (rad): how far from a row's the nearest reachable "
+        "pose may be turned.")
     velocity_scale: float = 1.0  # of the firmware/URDF speed limits
     acceleration_scale: float = 1.0
     # Seconds between commands: the driver's 200 Hz, or slower for a driver that cannot take that many.
@@ -97,6 +113,8 @@ class Counters:
     watchdog_trips: int = 0
     # Holds because the last chunk ran out before the next one came: the policy was late.
     late_chunk_holds: int = 0
+    # Rows IK could not meet exactly, followed at the nearest reachable pose (ExecutorConfig.ik_reach_*).
+    rows_at_nearest_pose: int = 0
     by_rule: dict[str, int] = field(default_factory=dict)
     last_rejection: str = ""
 
@@ -117,6 +135,7 @@ class ExecutorCore:
             raise ValueError(f"max_step_rad {self.config.safety.max_step_rad:g} is below one command's motion "
                              f"at full speed ({fastest_step:.4f} rad in {self.period_s:g} s): raise it or the rate")
         self.trajectory = StreamingTrajectory(self.limits, self.period_s)
+        self._reach = ReachTolerance(self.config.ik_reach_position_m, self.config.ik_reach_rotation_rad)
         self.aggregator: ChunkAggregator | None = None
         self.counters = Counters()
         self.state = State.WAITING_FOR_STATE
@@ -205,7 +224,7 @@ class ExecutorCore:
             box = self.config.safety.workspace
             planned = plan_chunk(chunk, measured[:6], self.kinematics, self.limits.max_velocity,
                                  self.description.gripper_max_opening,
-                                 lambda p: (v := check_workspace(p, box)) and v.detail)
+                                 lambda p: (v := check_workspace(p, box)) and v.detail, self._reach)
         except ChunkRejected as exc:
             self.counters.chunks_rejected += 1
             self.counters.last_rejection = str(exc)
@@ -218,6 +237,7 @@ class ExecutorCore:
         self.safety.chunk_watchdog.feed(now_s)
         self.planned = planned
         self.counters.chunks_accepted += 1
+        self.counters.rows_at_nearest_pose += planned.near_rows
         self._follow(now_s)
         self.state = State.TRACKING
         return None

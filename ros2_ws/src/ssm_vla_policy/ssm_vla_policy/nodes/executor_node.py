@@ -282,7 +282,8 @@ class ExecutorNode(Node):
                 "chunk_age_s": f"{chunk_age:.3f}" if chunk_age is not None else "none"}),
             diagnostic_status(WARN if counters.chunks_rejected else OK, "executor: chunks",
                               counters.last_rejection or "no chunk rejected", {
-                                  "accepted": counters.chunks_accepted, "rejected": counters.chunks_rejected}),
+                                  "accepted": counters.chunks_accepted, "rejected": counters.chunks_rejected,
+                                  "rows_at_nearest_pose": counters.rows_at_nearest_pose}),
             *self._loop_status(),
             self._firmware_status(),
             diagnostic_status(WARN if counters.by_rule else OK, "executor: safety",
