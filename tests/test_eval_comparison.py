@@ -9,6 +9,7 @@ from cli_helpers import single_json_object, ssm_vla
 from ssm_vla_policy.eval_comparison import (
     ComparisonError,
     compare,
+    format_p_value,
     load_run,
     markdown,
     mcnemar_exact_p,
@@ -97,3 +98,7 @@ def test_ssm_vla_compare_prints_the_table_and_refuses_a_mismatch_in_one_line(tmp
     refused = ssm_vla("compare", str(a), str(c))
     assert refused.returncode == 2 and "differ in time_limit_s" in refused.stderr
     assert len(refused.stderr.strip().splitlines()) == 1, refused.stderr
+
+
+def test_a_p_value_too_small_for_three_decimals_is_printed_with_its_exponent():
+    assert format_p_value(0.0625) == "p = 0.062" and format_p_value(2.1e-6) == "p = 2.1e-06"

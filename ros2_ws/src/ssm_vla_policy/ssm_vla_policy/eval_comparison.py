@@ -141,8 +141,13 @@ def markdown(table: dict) -> str:
         ref = runs[0]["name"]
         lines.append(f"| against `{ref}`: solved only by this / only by `{ref}`, exact McNemar p | - | " + " | ".join(
             f"{r['against_reference']['only_this_solved']} / {r['against_reference']['only_reference_solved']}, "
-            f"p = {r['against_reference']['mcnemar_p']:.3f}" for r in paired) + " |")
+            + format_p_value(r['against_reference']['mcnemar_p']) for r in paired) + " |")
     return "\n".join(lines)
+
+
+def format_p_value(p: float) -> str:
+    """p to three decimals; one that rounds to 0 is said as a bound, not as "p = 0.000"."""
+    return f"p = {p:.3f}" if p >= 0.0005 else f"p = {p:.1e}"
 
 
 def write_bars(table: dict, path: Path) -> Path:

@@ -29,7 +29,7 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
         "compare", parents=[common], help="evaluation runs of the same episodes side by side",
         description="Compare `ssm-vla eval` runs that attempted the same episodes (same variant, seeds, tasks, chain "
                     "length, timing, inference cost and time limit; anything else is refused, naming the setting): "
-                    "per-task successes, each total with its Wilson 95 %% interval, and each run against the first "
+                    "per-task successes, each total with its Wilson 95 % interval, and each run against the first "
                     "episode by episode (exact McNemar test). Prints a markdown table.")
     parser.add_argument("runs", nargs="+", metavar="EVAL_DIR", help="`ssm-vla eval --out` directories; the first is "
                                                                      "the reference")
