@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ssm_vla.action_space import actions_from_poses, get_action_space
+from joint_limit_poses import delta_row_past_joint5_limit, on_joint5_limit
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, load_description
 from ssm_vla.robot.kinematics import PiperKinematics
 from ssm_vla_policy.execution.chunks import (
@@ -36,22 +36,13 @@ def plan(c, workspace=inside, reach=EXACT_REACH):
     return plan_chunk(c, HOME, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, workspace, reach)
 
 
-def on_joint5_limit() -> np.ndarray:
-    q = HOME.copy()
-    q[4] = KIN.upper[4]
-    return q
-
-
 def turn_past_joint5_limit(past_rad: float) -> Chunk:
     """One ee_delta row from joint5's limit to the pose joint5 `past_rad` further would give."""
-    beyond = on_joint5_limit()
-    beyond[4] += past_rad
-    space = get_action_space("ee_delta@1")
-    return chunk(actions_from_poses(space, KIN.forward(beyond)[None], np.array([0.03]), KIN.forward(on_joint5_limit())))
+    return chunk(delta_row_past_joint5_limit(KIN, past_rad))
 
 
 def plan_from_joint5_limit(c, reach):
-    return plan_chunk(c, on_joint5_limit(), KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, inside, reach)
+    return plan_chunk(c, on_joint5_limit(KIN), KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, inside, reach)
 
 
 def test_a_delta_chunk_moves_the_tool_by_the_deltas():

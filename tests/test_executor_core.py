@@ -6,8 +6,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from joint_limit_poses import delta_row_past_joint5_limit, on_joint5_limit
 
-from ssm_vla.action_space import actions_from_poses, get_action_space
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
 from ssm_vla_policy.execution.chunks import Chunk
 from ssm_vla_policy.execution.executor_core import ExecutorConfig, ExecutorCore, State
@@ -428,13 +428,9 @@ def test_after_a_jump_in_the_drivers_stamps_a_restart_takes_the_measured_gripper
 
 def test_a_chunk_row_a_hair_past_a_joint_limit_is_followed_at_the_nearest_pose_and_counted():
     loop = Loop()
-    loop.arm[4] = loop.core.kinematics.upper[4]  # joint5 on its limit
+    loop.arm[:6] = on_joint5_limit(loop.core.kinematics)
     loop.run(0.1)
-    start = loop.core.kinematics.forward(loop.arm[:6])
-    beyond = loop.arm[:6].copy()
-    beyond[4] += 0.005  # the pose 5 mrad past the limit: about 1 mm and 0.3 deg out of reach
-    row = actions_from_poses(get_action_space("ee_delta@1"), loop.core.kinematics.forward(beyond)[None],
-                             np.array([0.03]), start)
+    row = delta_row_past_joint5_limit(loop.core.kinematics, 0.005)  # about 1 mm and 0.3 deg out of reach
     assert loop.core.on_chunk(loop.now, Chunk(loop.now, "ee_delta@1", 1, 7, 0.1, row.ravel())) is None
     assert loop.core.counters.rows_at_nearest_pose == 1
     loop.run(0.3)

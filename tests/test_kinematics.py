@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from joint_limit_poses import on_joint5_limit, pose_past_joint5_limit
 from piper_sim_bridge.world import PiperWorld
 from ssm_vla.robot.description import CAMERA_OPTICAL_FRAMES, HOME_ARM_POSITIONS, TCP_FRAME
 from ssm_vla.robot.kinematics import PiperKinematics, pose_matrix, top_down_rotation
@@ -123,17 +124,8 @@ def test_ik_never_claims_success_with_a_wrong_pose(kinematics):
     assert any(outcomes) and not all(outcomes)  # both branches were exercised
 
 
-def pose_past_joint5_limit(kinematics, past_rad: float) -> tuple[np.ndarray, np.ndarray]:
-    """HOME with joint5 on its upper limit (where IK starts), and the pose joint5 `past_rad` beyond it would give."""
-    on_limit = HOME.copy()
-    on_limit[4] = kinematics.upper[4]
-    beyond = on_limit.copy()
-    beyond[4] += past_rad
-    return on_limit, kinematics.forward(beyond)
-
-
 def test_a_solve_that_stalls_against_a_joint_limit_stops_early(kinematics):
-    on_limit, target = pose_past_joint5_limit(kinematics, 0.01)
+    on_limit, target = on_joint5_limit(kinematics), pose_past_joint5_limit(kinematics, 0.01)
     result = kinematics._solve(target, on_limit, rest=HOME)
     assert not result.success and result.iterations < 50  # measured: best at iteration 5, stopped 20 later
     longer = kinematics._solve(target, on_limit, rest=HOME, max_iterations=200)
@@ -141,7 +133,7 @@ def test_a_solve_that_stalls_against_a_joint_limit_stops_early(kinematics):
 
 
 def test_a_near_miss_within_good_enough_skips_the_restarts_and_is_still_no_success(kinematics):
-    on_limit, target = pose_past_joint5_limit(kinematics, 0.01)
+    on_limit, target = on_joint5_limit(kinematics), pose_past_joint5_limit(kinematics, 0.01)
     near = kinematics.inverse(target, on_limit, rest=HOME, good_enough=(0.003, 0.0175))
     assert not near.success and near.position_error < 0.003
     assert np.all(kinematics.lower <= near.q) and np.all(near.q <= kinematics.upper)

@@ -146,7 +146,7 @@ def markdown(table: dict) -> str:
 
 
 def format_p_value(p: float) -> str:
-    """p to three decimals; one that rounds to 0 is said as a bound, not as "p = 0.000"."""
+    """p to three decimals; one that would round to 0.000 is printed with its exponent (p = 1.8e-04)."""
     return f"p = {p:.3f}" if p >= 0.0005 else f"p = {p:.1e}"
 
 

@@ -83,11 +83,13 @@ def _chain_record(chain) -> dict:
 
 
 def _code_revisions(journal: ResumableRun | None, ran_any: bool) -> list[str]:
-    """Every code revision that ran chains of this result: a resumed run may span commits."""
+    """Every code revision that ran chains of this result: a resumed run may span commits. The journal holds this
+    run's chains too; without one, only this run's revision."""
     from ssm_vla.provenance import code_revision, revisions_of
 
-    found = revisions_of(journal.finished()) if journal is not None else []
-    return sorted(set(found) | ({code_revision()} if ran_any else set()))
+    if journal is not None:
+        return revisions_of(journal.finished())
+    return [code_revision()] if ran_any else []
 
 
 def _resume(out: Path, identity: dict) -> tuple[ResumableRun, dict]:
