@@ -179,6 +179,19 @@ def test_configs_refuse_what_cannot_work_naming_the_field():
         vla_preset("baseline_act", {"action": {"queries": 4}})
 
 
+def test_a_normalization_other_than_per_column_or_per_group_is_refused_naming_the_field():
+    with pytest.raises(VlaConfigError, match="action.normalization must be one of per_column, per_group.*'quantile'"):
+        vla_preset("tiny", {"action": {"normalization": "quantile"}})
+
+
+def test_group_normalization_gives_each_group_the_rms_of_its_columns_stds():
+    stats = NormStats((0.0,), (1.0,), (1.0, 2.0, 3.0), (3.0, 4.0, 0.5))
+    grouped = stats.with_group_action_std([[0, 1]])
+    assert grouped.action_std == pytest.approx((12.5 ** 0.5, 12.5 ** 0.5, 0.5))  # sqrt((9 + 16) / 2); col 2 alone
+    assert sum(s * s for s in grouped.action_std[:2]) == pytest.approx(3.0 ** 2 + 4.0 ** 2)  # same total variance
+    assert (grouped.action_mean, grouped.proprio_std) == (stats.action_mean, stats.proprio_std)
+
+
 def test_the_pseudo_depth_target_is_the_monocular_estimate_aligned_to_the_sparse_points():
     m = module(small_config(overrides={"vision": {"depth_target": "pseudo"}}))
     batch = synthetic_batch(m.config, size=32)

@@ -228,6 +228,29 @@ def test_lam_tokens_are_exported_once_per_lam_checkpoint_and_reused(trained, dat
     assert json.loads((trained.run_dir / "last" / "config.json").read_text())["deployment"]["lam"]["tokens"] == str(exports[0])
 
 
+@pytest.fixture(scope="module")
+def grouped(data, lam, tmp_path_factory):
+    """A short run with the translation and rotation columns scaled per group."""
+    return run(data, tmp_path_factory.mktemp("vla") / "grouped", lam, steps=2,
+               sets=["vla.action.normalization=per_group"])
+
+
+def test_per_group_normalization_scales_translation_and_rotation_by_one_std_each(trained, grouped):
+    result = grouped
+    column = json.loads((trained.run_dir / "last" / "config.json").read_text())["deployment"]["normalization"]
+    grouped = json.loads((result.run_dir / "last" / "config.json").read_text())["deployment"]["normalization"]
+    rms = [float(np.sqrt(np.mean(np.square(column["action_std"][i:i + 3])))) for i in (0, 3)]
+    assert grouped["action_std"] == pytest.approx([rms[0]] * 3 + [rms[1]] * 3 + column["action_std"][6:])
+    assert grouped["action_mean"] == column["action_mean"]
+    _, spec, _ = load_vla(result.run_dir)  # the policy denormalises with what it was trained with
+    assert spec.normalization.action_std == pytest.approx(tuple(grouped["action_std"]))
+
+
+def test_figures_are_in_the_datasets_per_column_units_whatever_the_models_normalization(trained, grouped):
+    assert grouped.figures["val_action_mse_mean_baseline"] == pytest.approx(
+        trained.figures["val_action_mse_mean_baseline"], rel=1e-5)
+
+
 def test_the_act_baseline_trains_on_the_same_data_and_loads_as_a_policy(data, tmp_path):
     result = run(data, tmp_path / "act", steps=4, preset="baseline_act")
     assert result.figures["val_latent_accuracy"] is None and math.isfinite(result.figures["val_action_mse"])

@@ -28,6 +28,7 @@ from ssm_vla.training.run_config import merge
 KINDS = ("ssm_vla", "act")
 ATTENTIONS = ("synergistic", "causal")
 DEPTH_TARGETS = ("sensor", "pseudo")
+ACTION_NORMALIZATIONS = ("per_column", "per_group")
 
 
 class VlaError(ValueError):
@@ -122,6 +123,11 @@ class ActionConfig:
     denoise_steps: int = 10  # Euler steps at inference, through the head only
     # Flow time t ~ Beta(a, b) * 0.999 + 0.001, t = 1 pure noise (openpi's sampling, favouring noisy times)
     time_beta: tuple[float, float] = (1.5, 1.0)
+    # How the chunk's columns are scaled for the loss: "per_column" (the paper's plain mean/std of each column), or
+    # "per_group" (one std per physical quantity: translation, rotation, joints, gripper). Per column, a column that
+    # barely moves is blown up to unit variance; in ee_delta@1 drx and dry are mostly jitter of the measured tool
+    # orientation (docs/VLA.md "Two of the seven columns are noise").
+    normalization: str = "per_column"
 
 
 @dataclass(frozen=True)
@@ -196,6 +202,9 @@ class VlaConfig:
             raise VlaConfigError(f"trunk.dropout must be in [0, 1), got {t.dropout}")
         if a.head_condition not in ("adaln", "adaln+cross"):
             raise VlaConfigError(f"action.head_condition must be 'adaln' or 'adaln+cross', got {a.head_condition!r}")
+        if a.normalization not in ACTION_NORMALIZATIONS:
+            raise VlaConfigError(f"action.normalization must be one of {', '.join(ACTION_NORMALIZATIONS)}, got "
+                                 f"{a.normalization!r}")
         if a.head not in ("flow", "regression"):
             raise VlaConfigError(f"action.head must be 'flow' or 'regression', got {a.head!r}")
         if v.depth_target not in DEPTH_TARGETS:

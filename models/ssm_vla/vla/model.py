@@ -21,8 +21,9 @@ velocity of the flow (flow.py) for the whole chunk, normalised by the dataset's 
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -62,6 +63,19 @@ class NormStats:
     @classmethod
     def identity(cls, proprio_dim: int, action_dim: int) -> NormStats:
         return cls((0.0,) * proprio_dim, (1.0,) * proprio_dim, (0.0,) * action_dim, (1.0,) * action_dim)
+
+    def with_group_action_std(self, groups: Iterable[Sequence[int]]) -> NormStats:
+        """The same statistics with each group of action columns scaled by one std, the RMS of its columns' stds:
+        the group's total variance is unchanged, and its columns keep their relative sizes (a rotation vector stays
+        a rotation vector, a column that barely moves stays small). Columns in no group keep their own std."""
+        std = list(self.action_std)
+        for group in groups:
+            columns = list(group)
+            if columns:
+                rms = math.sqrt(sum(self.action_std[c] ** 2 for c in columns) / len(columns))
+                for c in columns:
+                    std[c] = rms
+        return replace(self, action_std=tuple(std))
 
 
 STD_FLOOR = 1e-6  # a column that never changed (std 0) is divided by this, not by zero

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ssm_vla.action_space import column_groups, get_action_space
+from ssm_vla.action_space import ActionSpace, column_groups, get_action_space
 from ssm_vla.config import ConfigError, from_mapping, to_mapping
 from ssm_vla.training.checkpoint import Checkpoint
 from ssm_vla.training.config import TrainConfig
@@ -63,7 +63,7 @@ from ssm_vla.vla.data import (
     feature_cache,
     state_sha256,
 )
-from ssm_vla.vla.model import NormStats, trainable_parameters
+from ssm_vla.vla.model import STD_FLOOR, NormStats, trainable_parameters
 from ssm_vla.lam.metrics import psnr_of_mse
 from ssm_vla.vla.module import VlaModule, frame_errors
 from ssm_vla.vla.spec import DeploymentSpec
@@ -89,18 +89,31 @@ def resolve_run_config(config: str | Path, sets: Sequence[str] = (), ablations: 
         raise VlaConfigError(str(exc)) from None
 
 
+def model_stats(dataset_stats: NormStats, config: VlaConfig, space: ActionSpace) -> NormStats:
+    """The normalisation a model of `config` trains and runs with: the dataset's, with the action columns scaled
+    per group (column_groups) when action.normalization is "per_group"."""
+    if config.action.normalization == "per_group":
+        return dataset_stats.with_group_action_std(column_groups(space).values())
+    return dataset_stats
+
+
 @dataclass
 class Baselines:
     """What a policy must beat offline, from the training windows."""
 
     mean_chunk: torch.Tensor  # (A, D) normalised: the mean chunk
     majority_tokens: torch.Tensor | None  # (N, T): each position's most frequent token
+    # The normalisation every chunk figure is reported in: the dataset's per-column mean/std, whatever the
+    # model's own (action.normalization), so that runs with different scalings are compared in one unit.
+    action_mean: torch.Tensor  # (D,)
+    action_std: torch.Tensor  # (D,)
 
 
 def baselines(windows: VlaWindows, stats: NormStats, limit: int = BASELINE_WINDOWS) -> Baselines:
+    """The baselines from the training windows, normalised by `stats`, the units the figures are reported in."""
     rows = spread(len(windows), limit)
     cfg = windows.config
-    mean, std = np.asarray(stats.action_mean), np.maximum(np.asarray(stats.action_std), 1e-6)
+    mean, std = np.asarray(stats.action_mean), np.maximum(np.asarray(stats.action_std), STD_FLOOR)
     total = np.zeros((cfg.action.horizon, len(mean)))
     count = np.zeros((cfg.action.horizon, 1))
     counts = None
@@ -117,7 +130,8 @@ def baselines(windows: VlaWindows, stats: NormStats, limit: int = BASELINE_WINDO
             if tokens is not None:
                 counts.scatter_add_(-1, tokens[..., None], torch.ones(*tokens.shape, 1))
     majority = counts.argmax(-1) if counts is not None else None
-    return Baselines(torch.from_numpy(total / np.maximum(count, 1)).float(), majority)
+    return Baselines(torch.from_numpy(total / np.maximum(count, 1)).float(), majority,
+                     torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32))
 
 
 @torch.no_grad()
@@ -142,6 +156,12 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
 
     windows = 0
     frame_mse: list[torch.Tensor] = []  # per window: (predicted, copied) squared error of the VisualCoT frame
+    normalizer = module.model.normalizer
+
+    def in_reference_units(chunk: torch.Tensor) -> torch.Tensor:
+        mean, std = reference.action_mean.to(chunk.device), reference.action_std.to(chunk.device)
+        return (normalizer.denormalize_actions(chunk) - mean) / std
+
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         for batch in loader:
@@ -155,11 +175,12 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
             if motion_quartiles and step.frame is not None:
                 frame_mse.append(frame_errors(step.frame, x))
             noise = torch.randn_like(x.actions)
-            chunk = module.model.sample_actions(step.states, noise)
+            chunk = in_reference_units(module.model.sample_actions(step.states, noise))
+            target = in_reference_units(x.actions)
             valid = x.action_valid.float()
             rows = float(valid.sum())
-            err = (chunk - x.actions).pow(2)
-            base = (reference.mean_chunk.to(x.actions.device)[None] - x.actions).pow(2)
+            err = (chunk - target).pow(2)
+            base = (reference.mean_chunk.to(x.actions.device)[None] - target).pow(2)
             add("action_mse", float((err.mean(-1) * valid).sum()) / max(rows, 1), rows)
             add("action_mse_mean_baseline", float((base.mean(-1) * valid).sum()) / max(rows, 1), rows)
             for name, cols in groups.items():
@@ -167,8 +188,8 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
                 add(f"action_mse_mean_baseline_{name}", float((base[..., cols].mean(-1) * valid).sum()) / max(rows, 1),
                     rows)
             if cfg.action.head == "flow":  # the sampler from the noise's mean: the flow's central chunk
-                central = module.model.sample_actions(step.states, torch.zeros_like(noise))
-                add("action_mse_zero_noise", float(((central - x.actions).pow(2).mean(-1) * valid).sum())
+                central = in_reference_units(module.model.sample_actions(step.states, torch.zeros_like(noise)))
+                add("action_mse_zero_noise", float(((central - target).pow(2).mean(-1) * valid).sum())
                     / max(rows, 1), rows)
             if step.latent_logits is not None:
                 lv = x.latent_valid.float()
@@ -264,7 +285,9 @@ class VlaTask:
             raise VlaRunError(str(exc)) from None
         index = self.dataset.index
         self.space = get_action_space(index["action_space"])
-        self.stats = NormStats.from_dataset_stats(index["stats"])
+        # The dataset's per-column statistics are the unit of every reported figure; the model's own may group them.
+        self.dataset_stats = NormStats.from_dataset_stats(index["stats"])
+        self.stats = model_stats(self.dataset_stats, vla, self.space)
         if vla.uses_latent and lam is None:
             raise VlaConfigError("latent.enabled is on: give the F-LAM run whose tokens the plan predicts (--lam), "
                                  "or train the no_lam ablation")
@@ -322,7 +345,7 @@ class VlaTask:
         if not len(val_windows):
             raise VlaRunError(f"{dataset.root}: no validation windows (no successful val episode); the figures need "
                               "held-out episodes")
-        self.reference = baselines(train_windows, self.stats)
+        self.reference = baselines(train_windows, self.dataset_stats)
         index = dataset.index
         v = cfg.vision
         self.deployment = DeploymentSpec(
@@ -422,5 +445,5 @@ def train_vla(vla: VlaConfig | None, train: TrainConfig | None, data: str | Path
     return run_training(task, train, run_dir, checkpoint, until, progress, device)
 
 
-__all__ = ["Baselines", "VlaTask", "VlaTrainingError", "baselines", "evaluate", "finite_figures", "plot_curves",
-           "resolve_run_config", "train_vla", "validate_checkpoint"]
+__all__ = ["Baselines", "VlaTask", "VlaTrainingError", "baselines", "evaluate", "finite_figures", "model_stats",
+           "plot_curves", "resolve_run_config", "train_vla", "validate_checkpoint"]
