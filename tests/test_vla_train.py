@@ -351,7 +351,8 @@ def test_validate_reports_the_training_figures_of_a_checkpoint_on_every_window(t
     figures = validate_checkpoint(trained.run_dir, data, progress=False, encoders=vla_encoders(),
                                   lpips=frozen_parts()[1])
     assert figures["windows"] == trained.figures["val_windows"] and figures["step"] == 20
-    for key in ("val_action_mse", "val_action_mse_zero_noise", "val_action_mse_mean_baseline", "val_latent_accuracy",
+    for key in ("val_action_mse", "val_action_mse_zero_noise", "val_action_mse_zero_noise_drz",
+                "val_action_mse_zero_noise_translation", "val_action_mse_mean_baseline", "val_latent_accuracy",
                 "val_latent_accuracy_majority_baseline", "val_psnr_next_rgb", "val_psnr_next_rgb_copy",
                 "val_psnr_next_rgb_motion_q1", "val_psnr_next_rgb_copy_motion_q4"):
         assert math.isfinite(figures[key]), key

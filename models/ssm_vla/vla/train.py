@@ -189,8 +189,11 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
                     rows)
             if cfg.action.head == "flow":  # the sampler from the noise's mean: the flow's central chunk
                 central = in_reference_units(module.model.sample_actions(step.states, torch.zeros_like(noise)))
-                add("action_mse_zero_noise", float(((central - target).pow(2).mean(-1) * valid).sum())
-                    / max(rows, 1), rows)
+                central_err = (central - target).pow(2)
+                add("action_mse_zero_noise", float((central_err.mean(-1) * valid).sum()) / max(rows, 1), rows)
+                for name, cols in groups.items():
+                    add(f"action_mse_zero_noise_{name}", float((central_err[..., cols].mean(-1) * valid).sum())
+                        / max(rows, 1), rows)
             if step.latent_logits is not None:
                 lv = x.latent_valid.float()
                 n = float(lv.sum())
