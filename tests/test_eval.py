@@ -259,9 +259,13 @@ def _expert_chains_with_a_fault(tmp_path, ros_node, inject, limits, on_subtask=l
     chains = plan_chains(2, 1, "A", 7, ["put_ball_in_box"])
     spinner = SingleThreadedExecutor(context=ros_node.context)
     spinner.add_node(ros_node)
+    # Sim time of the first chain's own episode: the bridge's start-up episode (seed 0) must not count, or on a slow
+    # machine the fault lands before the first chain has begun.
     elapsed, failures = [0.0], []
-    ros_node.create_subscription(EpisodeStatus, STACK.episode_status,
-                                 lambda m: elapsed.__setitem__(0, float(m.elapsed_s)), qos.STATUS)
+    first_seed = chains[0].seed
+    ros_node.create_subscription(
+        EpisodeStatus, STACK.episode_status,
+        lambda m: elapsed.__setitem__(0, float(m.elapsed_s) if m.seed == first_seed else 0.0), qos.STATUS)
 
     def spin(future) -> None:
         spinner.spin_until_future_complete(future, timeout_sec=20.0)
