@@ -63,7 +63,7 @@ from ssm_vla.vla.data import (
     feature_cache,
     state_sha256,
 )
-from ssm_vla.vla.model import STD_FLOOR, NormStats, trainable_parameters
+from ssm_vla.vla.model import STD_FLOOR, NormStats, Normalizer, trainable_parameters
 from ssm_vla.lam.metrics import psnr_of_mse
 from ssm_vla.vla.module import VlaModule, frame_errors
 from ssm_vla.vla.spec import DeploymentSpec
@@ -105,8 +105,7 @@ class Baselines:
     majority_tokens: torch.Tensor | None  # (N, T): each position's most frequent token
     # The normalisation every chunk figure is reported in: the dataset's per-column mean/std, whatever the
     # model's own (action.normalization), so that runs with different scalings are compared in one unit.
-    action_mean: torch.Tensor  # (D,)
-    action_std: torch.Tensor  # (D,)
+    units: Normalizer
 
 
 def baselines(windows: VlaWindows, stats: NormStats, limit: int = BASELINE_WINDOWS) -> Baselines:
@@ -130,8 +129,7 @@ def baselines(windows: VlaWindows, stats: NormStats, limit: int = BASELINE_WINDO
             if tokens is not None:
                 counts.scatter_add_(-1, tokens[..., None], torch.ones(*tokens.shape, 1))
     majority = counts.argmax(-1) if counts is not None else None
-    return Baselines(torch.from_numpy(total / np.maximum(count, 1)).float(), majority,
-                     torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32))
+    return Baselines(torch.from_numpy(total / np.maximum(count, 1)).float(), majority, Normalizer(stats))
 
 
 @torch.no_grad()
@@ -154,13 +152,19 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
             sums[key] = sums.get(key, 0.0) + value * weight
             weights[key] = weights.get(key, 0.0) + weight
 
+    def add_chunk_error(key: str, squared: torch.Tensor, valid: torch.Tensor, rows: float) -> None:
+        """`key` over every column of the valid rows, and `key_<name>` for each group and column."""
+        add(key, float((squared.mean(-1) * valid).sum()) / max(rows, 1), rows)
+        for name, cols in groups.items():
+            add(f"{key}_{name}", float((squared[..., cols].mean(-1) * valid).sum()) / max(rows, 1), rows)
+
     windows = 0
     frame_mse: list[torch.Tensor] = []  # per window: (predicted, copied) squared error of the VisualCoT frame
     normalizer = module.model.normalizer
+    units = reference.units.to(normalizer.action_std.device)
 
     def in_reference_units(chunk: torch.Tensor) -> torch.Tensor:
-        mean, std = reference.action_mean.to(chunk.device), reference.action_std.to(chunk.device)
-        return (normalizer.denormalize_actions(chunk) - mean) / std
+        return units.actions(normalizer.denormalize_actions(chunk))
 
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
@@ -179,21 +183,12 @@ def evaluate(module: VlaModule, loader, reference: Baselines, space_name: str, s
             target = in_reference_units(x.actions)
             valid = x.action_valid.float()
             rows = float(valid.sum())
-            err = (chunk - target).pow(2)
-            base = (reference.mean_chunk.to(x.actions.device)[None] - target).pow(2)
-            add("action_mse", float((err.mean(-1) * valid).sum()) / max(rows, 1), rows)
-            add("action_mse_mean_baseline", float((base.mean(-1) * valid).sum()) / max(rows, 1), rows)
-            for name, cols in groups.items():
-                add(f"action_mse_{name}", float((err[..., cols].mean(-1) * valid).sum()) / max(rows, 1), rows)
-                add(f"action_mse_mean_baseline_{name}", float((base[..., cols].mean(-1) * valid).sum()) / max(rows, 1),
-                    rows)
+            add_chunk_error("action_mse", (chunk - target).pow(2), valid, rows)
+            add_chunk_error("action_mse_mean_baseline",
+                            (reference.mean_chunk.to(x.actions.device)[None] - target).pow(2), valid, rows)
             if cfg.action.head == "flow":  # the sampler from the noise's mean: the flow's central chunk
                 central = in_reference_units(module.model.sample_actions(step.states, torch.zeros_like(noise)))
-                central_err = (central - target).pow(2)
-                add("action_mse_zero_noise", float((central_err.mean(-1) * valid).sum()) / max(rows, 1), rows)
-                for name, cols in groups.items():
-                    add(f"action_mse_zero_noise_{name}", float((central_err[..., cols].mean(-1) * valid).sum())
-                        / max(rows, 1), rows)
+                add_chunk_error("action_mse_zero_noise", (central - target).pow(2), valid, rows)
             if step.latent_logits is not None:
                 lv = x.latent_valid.float()
                 n = float(lv.sum())
