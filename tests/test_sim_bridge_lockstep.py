@@ -47,6 +47,31 @@ def test_a_reset_while_lock_step_waits_moves_on_to_the_new_episode(processes, ro
     assert spin_until(ros_node, lambda: stamp_of(watch.states[-1]) > stuck, 10)
 
 
+def test_a_joint_state_fault_cleared_while_lock_step_waits_sends_the_waiting_tick_s_state(processes, ros_node):
+    # Its joint state dropped, a tick is never answered: the re-sends must carry the state once the fault is cleared,
+    # or sim time stays stuck for good (an evaluation's next chain then never started).
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+
+    start_bridge(processes, "fault_bridge", timing_mode="lockstep", lockstep_wait_for="joint_command",
+                 start_enabled=True, fault_joint_states="drop")
+    watch = Watch(ros_node)
+    assert spin_until(ros_node, lambda: bool(watch.clocks), 40)
+    watch.spin(0.5)
+    assert watch.states == [] and len(set(watch.clocks)) == 1  # no state to answer: time stands still
+    client = ros_node.create_client(SetParameters, "/fault_bridge/set_parameters")
+    assert spin_until(ros_node, client.service_is_ready, 20)
+    future = client.call_async(SetParameters.Request(
+        parameters=[Parameter("fault_joint_states", value="").to_parameter_msg()]))
+    assert spin_until(ros_node, future.done, 10) and future.result().results[0].successful
+    assert spin_until(ros_node, lambda: bool(watch.states), 10)
+    assert stamp_of(watch.states[-1]) == pytest.approx(watch.clocks[-1], abs=1e-9)  # the waiting tick's state
+    answer = JointState(name=list(watch.states[-1].name), position=list(watch.states[-1].position))
+    answer.header.stamp = watch.states[-1].header.stamp
+    watch.command_pub.publish(answer)
+    assert spin_until(ros_node, lambda: stamp_of(watch.states[-1]) > stamp_of(answer), 10)
+
+
 def test_with_a_policy_latency_a_frame_is_awaited_that_long_after_it_and_a_status_answers_it(processes, ros_node):
     # The policy's inference costs 50 ms of sim time: sim time runs on to frame + 50 ms, then waits for the
     # frame's answer; a policy passing over a frame answers with PolicyStatus.observation_stamp.

@@ -190,6 +190,7 @@ class SimBridgeNode(Node):
         self._waiting_since: float | None = None
         self._rtf = 0.0
         self._sent: list = []  # (publisher, message) of the current tick, for lock-step re-sends
+        self._tick_state: JointState | None = None  # the current tick's joint state, before any injected fault
         self._frame_sent: list = []  # the camera messages of the newest tick with frames
         self._frame_is_current = False  # ... which is the current tick
 
@@ -477,7 +478,7 @@ class SimBridgeNode(Node):
             with self._lock:
                 # With a policy latency the awaited frame is an earlier tick's: send its images again too.
                 extra = self._frame_sent if stream == "action_chunk" and not self._frame_is_current else []
-                for publisher, message in [*extra, *self._sent]:
+                for publisher, message in [*extra, *self._tick_messages()]:
                     publisher.publish(message)
             if time.monotonic() - warned >= self._wait_warn_s:
                 warned = time.monotonic()
@@ -490,17 +491,10 @@ class SimBridgeNode(Node):
         names, position, velocity, effort = joint_state_fields(robot, self._world.description.gripper_max_opening)
         state = JointState(name=names, position=position, velocity=velocity, effort=effort)
         state.header.stamp = t
-        published = state  # what joint_states_single carries: the state, unless a test injects a fault into it
-        if self._state_fault.kind:
-            faulted = faulted_joint_state(self._state_fault, names, position, velocity, effort)
-            published = None if faulted is None else JointState(
-                header=state.header, name=faulted[0], position=faulted[1], velocity=faulted[2], effort=faulted[3])
         flange = pose_message(self._world.link_pose("link6"))
         stamped = PoseStamped(pose=flange)
         stamped.header.stamp, stamped.header.frame_id = t, "base_link"
         sent = [(self._clock_pub, Clock(clock=t)), (self._pose_pub, flange), (self._pose_stamped_pub, stamped)]
-        if published is not None:  # a dropped-states fault publishes none
-            sent.insert(1, (self._state_pub, published))
         images = []
         if frame:
             for name, (rgb_pub, depth_pub, rgb_info_pub, depth_info_pub) in self._camera_pubs.items():
@@ -512,15 +506,26 @@ class SimBridgeNode(Node):
                     continue
                 rgb, depth, info = image_messages(image, now_s)
                 images += [(rgb_pub, rgb), (depth_pub, depth), (rgb_info_pub, info), (depth_info_pub, info)]
-        sent += images
-        for publisher, message in sent:
+        self._sent, self._tick_state = sent + images, state
+        for publisher, message in self._tick_messages():
             publisher.publish(message)
         self._publish_driver_extras(t, state, robot)
-        self._sent = sent
         if frame:  # the images alone: a re-sent clock or joint state would move time back for every node
             self._frame_sent, self._frame_is_current = images, True
         else:
             self._frame_is_current = False
+
+    def _tick_messages(self) -> list:
+        """The current tick's (publisher, message) pairs, its joint state under the fault injected now: a lock-step
+        re-send after the fault is cleared then carries the state the graph waits for."""
+        state = self._tick_state
+        if state is not None and self._state_fault.kind:
+            faulted = faulted_joint_state(self._state_fault, list(state.name), list(state.position),
+                                          list(state.velocity), list(state.effort))
+            state = None if faulted is None else JointState(  # None: a dropped-states fault publishes none
+                header=state.header, name=faulted[0], position=faulted[1], velocity=faulted[2], effort=faulted[3])
+        clock, *rest = self._sent
+        return [clock, *([(self._state_pub, state)] if state is not None else []), *rest]
 
     def _publish_driver_extras(self, t, state: JointState, robot) -> None:
         """What the driver's loop also publishes; nothing waits for these, so lock-step never re-sends them."""
