@@ -41,6 +41,21 @@ def eval_dir(root, name, solved, variant="A", seeds=range(100000, 100008), time_
     return out
 
 
+def journal_dir(root, name, solved, seeds=range(100000, 100004)):
+    """The --out directory of an `ssm-vla eval` stopped before its summary: only the journal and its settings."""
+    out = root / name
+    out.mkdir()
+    (out / "eval_run.json").write_text(json.dumps({"policy": "model", "checkpoint": f"/runs/{name}", "variant": "A",
+                                                   "timing": "lockstep", "latency_s": 0.05, "time_limit_s": 20.0}))
+    with open(out / "chains.jsonl", "w") as journal:
+        for i, seed in enumerate(seeds):
+            task, success = TASKS[i % 2], seed in solved
+            journal.write(json.dumps({"seed": seed, "tasks": [task], "completed": int(success), "wall_s": 9.0,
+                                      "subtasks": [{"task": task, "instruction": task, "success": success,
+                                                    "sim_s": 5.0}]}) + "\n")
+    return out
+
+
 def test_runs_of_the_same_episodes_give_per_task_counts_totals_and_a_paired_test(tmp_path):
     ref = load_run(eval_dir(tmp_path, "full", solved={100000, 100001, 100002, 100003, 100004, 100005}))
     other = load_run(eval_dir(tmp_path, "ablation", solved={100000}))
@@ -102,3 +117,45 @@ def test_ssm_vla_compare_prints_the_table_and_refuses_a_mismatch_in_one_line(tmp
 
 def test_a_p_value_too_small_for_three_decimals_is_printed_with_its_exponent():
     assert format_p_value(0.0625) == "p = 0.062" and format_p_value(2.1e-6) == "p = 2.1e-06"
+
+
+def test_a_run_stopped_before_its_summary_is_read_from_its_journal(tmp_path):
+    run = load_run(journal_dir(tmp_path, "running", solved={100000, 100001, 100003}))
+    assert not run.finished and len(run.chains) == 4
+    assert run.summary["per_task"]["lift_blue_block"]["successes"] == 2 and run.summary["avg_len"] == 0.75
+    assert run.summary["policy_latency_s"] == 0.05 and run.summary["chain_length"] == 1
+
+
+def test_runs_of_other_episodes_compare_on_the_ones_they_share_when_asked(tmp_path):
+    full = load_run(eval_dir(tmp_path, "full", solved={100000, 100001, 100002, 100006}))
+    stopped = load_run(journal_dir(tmp_path, "stopped", solved={100000}))
+    with pytest.raises(ComparisonError, match="--common"):
+        compare([full, stopped])
+    table = compare([full, stopped], common=True)
+    ref, other = table["runs"]
+    assert table["protocol"]["episodes"] == 4 and (ref["successes"], ref["episodes"]) == (3, 4)
+    assert ref["per_task"]["open_drawer"] == {"successes": 2, "episodes": 2}  # 100006 is not among the shared
+    assert other["against_reference"]["only_reference_solved"] == 2 and not other["finished"]
+    assert markdown(table).startswith("On the 4 episodes every run attempted (unfinished: stopped):")
+
+
+def test_runs_with_no_episode_in_common_are_refused(tmp_path):
+    a = load_run(eval_dir(tmp_path, "a", set()))
+    b = load_run(journal_dir(tmp_path, "b", set(), seeds=range(200000, 200002)))
+    with pytest.raises(ComparisonError, match="no episode in common: a, b"):
+        compare([a, b], common=True)
+
+
+def test_a_journal_without_its_settings_is_named(tmp_path):
+    out = journal_dir(tmp_path, "bare", set())
+    (out / "eval_run.json").unlink()
+    with pytest.raises(ComparisonError, match=f"{out / 'eval_run.json'}: no such file"):
+        load_run(out)
+
+
+def test_ssm_vla_compare_common_scores_the_shared_episodes(tmp_path):
+    a, b = eval_dir(tmp_path, "a", {100000, 100005}), journal_dir(tmp_path, "b", {100001})
+    done = ssm_vla("compare", str(a), str(b), "--common", "--json")
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = single_json_object(done.stdout)
+    assert result["common_episodes_only"] and [r["episodes"] for r in result["runs"]] == [4, 4]

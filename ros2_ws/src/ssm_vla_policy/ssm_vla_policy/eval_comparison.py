@@ -9,6 +9,10 @@ chain length, timing, inference cost, time limit). Each rate comes with its Wils
 share their episodes, each run is also compared with the first (the reference) episode by episode: the exact
 McNemar test on the episodes that only one of the two solved. An episode here is a chain's first subtask, which is
 the whole episode with --chain-length 1.
+
+An unfinished run (its --out directory has the journal, chains.jsonl, but no eval.json yet) compares too, on the
+episodes it has done: `compare(runs, common=True)` scores every run on the episodes all of them attempted, each
+run's figures recomputed from those episodes alone.
 """
 
 from __future__ import annotations
@@ -17,6 +21,9 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+
+from ssm_vla_policy.eval_results import CHAINS_FILE, RUN_FILE, SUMMARY_FILE, ChainResult, chain_from_record, summary
+from ssm_vla_policy.resumable import read_jsonl
 
 # Settings of `ssm-vla eval` that change what an episode is; runs that differ in one do not compare.
 PROTOCOL = ("variant", "chain_length", "timing", "policy_latency_s", "time_limit_s")
@@ -27,34 +34,83 @@ class ComparisonError(ValueError):
     """Runs that cannot be compared, or a run directory that is not an evaluation (names the file or setting)."""
 
 
+Episode = tuple[int, str]  # (chain seed, first task)
+
+
 @dataclass(frozen=True)
 class EvalRun:
     name: str
     path: Path
-    summary: dict  # eval.json
-    first_subtask: dict[tuple[int, str], bool]  # (chain seed, first task) -> its first subtask succeeded
+    summary: dict  # eval.json, or for an unfinished run the same figures computed from its journal
+    chains: dict[Episode, ChainResult]  # the chains with at least one attempted subtask
+    finished: bool = True  # False: fewer chains than planned (interrupted, or read from a running run's journal)
+
+    @property
+    def first_subtask(self) -> dict[Episode, bool]:
+        """Each episode: did its chain's first subtask succeed."""
+        return {key: chain.subtasks[0].success for key, chain in self.chains.items()}
 
 
 def load_run(path: str | Path, name: str | None = None) -> EvalRun:
-    """An `ssm-vla eval --out` directory (or its eval.json)."""
+    """An `ssm-vla eval --out` directory (or its eval.json); a directory with only the journal of an unfinished run
+    (chains.jsonl and eval_run.json) gives that run as far as it got."""
     path = Path(path)
-    file = path / "eval.json" if path.is_dir() else path
+    if path.is_dir() and not (path / SUMMARY_FILE).exists() and (path / CHAINS_FILE).exists():
+        return _unfinished_run(path, name or path.name)
+    file = path / SUMMARY_FILE if path.is_dir() else path
     try:
         summary = json.loads(file.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ComparisonError(f"{file}: no such file (give the --out directory of a finished `ssm-vla eval`)") \
-            from None
+        raise ComparisonError(f"{file}: no such file (give the --out directory of an `ssm-vla eval`)") from None
     except (OSError, json.JSONDecodeError) as exc:
         raise ComparisonError(f"{file}: not a readable evaluation summary ({exc})") from None
     missing = [k for k in (*PROTOCOL, "chain_results", "per_task", "avg_len") if k not in summary]
     if missing:
         raise ComparisonError(f"{file}: not an `ssm-vla eval` summary (no {', '.join(missing)})")
-    outcomes = {}
-    for chain in summary["chain_results"]:
-        if chain.get("subtasks"):
-            outcomes[(int(chain["seed"]), chain["tasks"][0])] = bool(chain["subtasks"][0]["success"])
-    return EvalRun(name or (file.parent.name if file.name == "eval.json" else file.stem), file.parent, summary,
-                   outcomes)
+    chains = _chains(summary["chain_results"], file)
+    finished = len(chains) >= int(summary.get("planned", len(chains)))  # an interrupted run writes its summary too
+    return EvalRun(name or (file.parent.name if file.name == SUMMARY_FILE else file.stem), file.parent, summary,
+                   chains, finished)
+
+
+def _chains(records: list[dict], file: Path) -> dict[Episode, ChainResult]:
+    chains = {}
+    for i, record in enumerate(records):
+        try:
+            chain = chain_from_record(record)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ComparisonError(f"{file}: chain {i + 1} is not a chain record ({exc!r})") from None
+        if chain.subtasks:
+            chains[(chain.seed, chain.tasks[0])] = chain
+    return chains
+
+
+def _unfinished_run(path: Path, name: str) -> EvalRun:
+    """The figures eval.json would hold for the chains journalled so far."""
+    try:
+        settings = json.loads((path / RUN_FILE).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ComparisonError(f"{path / RUN_FILE}: no such file, so {path / CHAINS_FILE} has no settings to compare "
+                              "under") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ComparisonError(f"{path / RUN_FILE}: not readable ({exc})") from None
+    missing = [k for k in ("variant", "timing", "latency_s", "time_limit_s") if k not in settings]
+    if missing:
+        raise ComparisonError(f"{path / RUN_FILE}: not an evaluation run's settings (no {', '.join(missing)})")
+    chains = _chains(read_jsonl(path / CHAINS_FILE), path / CHAINS_FILE)
+    if not chains:
+        raise ComparisonError(f"{path / CHAINS_FILE}: no finished chain yet")
+    length = max(len(c.tasks) for c in chains.values())
+    figures = {**settings, **summary(list(chains.values()), length), "policy_latency_s": settings["latency_s"],
+               "seed": min(seed for seed, _ in chains), "chain_results": []}
+    return EvalRun(name, path, figures, chains, finished=False)
+
+
+def on_episodes(run: EvalRun, episodes: set[Episode]) -> EvalRun:
+    """`run` scored on `episodes` alone: its per-task counts, average length and success-after recomputed."""
+    chains = {key: chain for key, chain in run.chains.items() if key in episodes}
+    length = run.summary["chain_length"]
+    return EvalRun(run.name, run.path, {**run.summary, **summary(list(chains.values()), length)}, chains, run.finished)
 
 
 def check_comparable(runs: list[EvalRun]) -> None:
@@ -72,7 +128,8 @@ def check_comparable(runs: list[EvalRun]) -> None:
             raise ComparisonError(
                 f"{run.name} and {first.name} did not attempt the same episodes: {len(only_first)} only in "
                 f"{first.name} (e.g. {only_first[:2]}), {len(only_this)} only in {run.name} (e.g. {only_this[:2]}); "
-                "evaluate both with the same --seed, --chains and --tasks (an unfinished run resumes with --out)")
+                "evaluate both with the same --seed, --chains and --tasks (an unfinished run resumes with --out), or "
+                "compare them on the episodes both attempted (--common)")
 
 
 def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
@@ -96,37 +153,50 @@ def mcnemar_exact_p(only_a: int, only_b: int) -> float:
     return min(1.0, 2 * tail)
 
 
-def compare(runs: list[EvalRun]) -> dict:
+def compare(runs: list[EvalRun], common: bool = False) -> dict:
+    """The table of `runs` (the first is the reference); `common`: on the episodes every one of them attempted."""
+    if common and runs:
+        episodes = set.intersection(*(set(r.chains) for r in runs))
+        if not episodes:
+            raise ComparisonError("the runs have no episode in common: " + ", ".join(r.name for r in runs))
+        runs = [on_episodes(r, episodes) for r in runs]
     check_comparable(runs)
-    reference = runs[0]
+    reference, reference_solved = runs[0], runs[0].first_subtask
     tasks = sorted({t for r in runs for t in r.summary["per_task"]})
     rows = []
     for run in runs:
-        solved = sum(run.first_subtask.values())
-        n = len(run.first_subtask)
+        outcomes = run.first_subtask
+        solved = sum(outcomes.values())
+        n = len(outcomes)
         lo, hi = wilson_interval(solved, n)
         row = {"name": run.name, "path": str(run.path), "checkpoint": run.summary.get("checkpoint", ""),
+               "finished": run.finished,
                "episodes": n, "successes": solved, "success": round(solved / n, 4) if n else 0.0,
                "ci95": [round(lo, 4), round(hi, 4)], "avg_len": run.summary["avg_len"],
                "success_after": run.summary.get("success_after", []),
                "per_task": {t: {k: run.summary["per_task"].get(t, {}).get(k, 0) for k in ("successes", "episodes")}
                             for t in tasks}}
         if run is not reference:
-            only_this = sum(run.first_subtask[e] and not reference.first_subtask[e] for e in run.first_subtask)
-            only_ref = sum(reference.first_subtask[e] and not run.first_subtask[e] for e in run.first_subtask)
+            only_this = sum(outcomes[e] and not reference_solved[e] for e in outcomes)
+            only_ref = sum(reference_solved[e] and not outcomes[e] for e in outcomes)
             row["against_reference"] = {"reference": reference.name, "only_this_solved": only_this,
                                         "only_reference_solved": only_ref,
                                         "mcnemar_p": round(mcnemar_exact_p(only_this, only_ref), 4)}
         rows.append(row)
     protocol = {k: reference.summary[k] for k in PROTOCOL}
     return {"protocol": {**protocol, "seed": reference.summary.get("seed"), "episodes": len(reference.first_subtask)},
-            "tasks": tasks, "runs": rows}
+            "common_episodes_only": common, "tasks": tasks, "runs": rows}
 
 
 def markdown(table: dict) -> str:
     """The per-task table (successes / episodes per run), the totals with their intervals, and the paired tests."""
     runs = table["runs"]
-    lines = ["| task | " + " | ".join(f"`{r['name']}`" for r in runs) + " |",
+    lines = []
+    if table.get("common_episodes_only"):
+        unfinished = [r["name"] for r in runs if not r["finished"]]
+        lines += [f"On the {table['protocol']['episodes']} episodes every run attempted"
+                  + (f" (unfinished: {', '.join(unfinished)})" if unfinished else "") + ":", ""]
+    lines += ["| task | " + " | ".join(f"`{r['name']}`" for r in runs) + " |",
              "|---|" + "---|" * len(runs)]
     for task in table["tasks"]:
         cells = [f"{r['per_task'][task]['successes']} / {r['per_task'][task]['episodes']}" for r in runs]

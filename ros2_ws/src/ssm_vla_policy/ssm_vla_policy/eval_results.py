@@ -12,6 +12,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# An `ssm-vla eval --out` directory: the run's journal (appended as chains finish, so a rerun goes on from there) and,
+# once every chain is done, its summary.
+CHAINS_FILE = "chains.jsonl"  # one finished chain per line
+RUN_FILE = "eval_run.json"  # what the chains in CHAINS_FILE were run with
+SUMMARY_FILE = "eval.json"
+
 
 @dataclass
 class SubtaskResult:
@@ -40,6 +46,12 @@ class ChainResult:
                 break
             n += 1
         return n
+
+
+def chain_from_record(record: dict) -> ChainResult:
+    """A chain as chains.jsonl (and eval.json's chain_results) hold it; KeyError, TypeError or ValueError: not one."""
+    return ChainResult(int(record["seed"]), tuple(record["tasks"]),
+                       [SubtaskResult(**s) for s in record["subtasks"]], float(record.get("wall_s", 0.0)))
 
 
 def success_after(chains: Sequence[ChainResult], length: int) -> list[float]:

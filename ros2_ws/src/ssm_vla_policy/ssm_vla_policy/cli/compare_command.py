@@ -14,7 +14,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     if len(names) != len(args.runs):
         raise CliError(f"--names gives {len(names)} names for {len(args.runs)} runs", exit_code=2)
     try:
-        table = compare([load_run(path, name) for path, name in zip(args.runs, names)])
+        table = compare([load_run(path, name) for path, name in zip(args.runs, names)], common=args.common)
     except ComparisonError as exc:
         raise CliError(str(exc), exit_code=2) from None
     table["markdown"] = text = markdown(table)
@@ -34,5 +34,9 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("runs", nargs="+", metavar="EVAL_DIR", help="`ssm-vla eval --out` directories; the first is "
                                                                      "the reference")
     parser.add_argument("--names", help="comma-separated names for the runs (default: their directory names)")
+    parser.add_argument("--common", action="store_true",
+                        help="compare on the episodes every run attempted, each run's figures recomputed from those "
+                             "alone (for a run stopped early: a directory with only chains.jsonl is read as far as it "
+                             "got)")
     parser.add_argument("--figure", metavar="FILE.png", help="also draw the per-task rates with their intervals")
     parser.set_defaults(handler=_handler)

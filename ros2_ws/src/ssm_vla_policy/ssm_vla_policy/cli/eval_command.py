@@ -13,6 +13,7 @@ from pathlib import Path
 import yaml
 
 from ssm_vla.cli.output import CliError, CommandResult, require_simulator
+from ssm_vla_policy.eval_results import CHAINS_FILE, RUN_FILE, SUMMARY_FILE
 from ssm_vla_policy.graph import GraphOptions, build_graph
 from ssm_vla_policy.resumable import ResumableRun, SettingsMismatch, append_jsonl, read_jsonl
 
@@ -48,10 +49,8 @@ def _instructions(path: str | None) -> dict[str, list[str]] | None:
     return {str(k): [s.strip() for s in v] for k, v in data.items()}
 
 
-CHAINS_FILE = "chains.jsonl"  # one finished chain per line, appended as they finish: a rerun goes on from there
 FIGURES_FILE = "figures.jsonl"  # the latency and holds of each run that added chains (one line per run)
 ROLLOUTS_FILE = "rollouts.jsonl"  # in the report directory: the GIFs written so far, one line each
-RUN_FILE = "eval_run.json"  # what the chains in CHAINS_FILE were run with
 
 
 def _run_identity(args: argparse.Namespace) -> dict:
@@ -94,7 +93,7 @@ def _code_revisions(journal: ResumableRun | None, ran_any: bool) -> list[str]:
 
 def _resume(out: Path, identity: dict) -> tuple[ResumableRun, dict]:
     """The run in `out`, and the chains it has done with the same identity, keyed by (seed, tasks)."""
-    from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
+    from ssm_vla_policy.eval_results import chain_from_record
 
     try:
         run = ResumableRun(out, identity, RUN_FILE, CHAINS_FILE, "an evaluation run")
@@ -103,8 +102,7 @@ def _resume(out: Path, identity: dict) -> tuple[ResumableRun, dict]:
     done = {}
     for record in run.finished():
         try:
-            chain = ChainResult(int(record["seed"]), tuple(record["tasks"]),
-                                [SubtaskResult(**s) for s in record["subtasks"]], float(record["wall_s"]))
+            chain = chain_from_record(record)
         except (ValueError, KeyError, TypeError):
             continue  # not a chain record: that chain runs again
         done[(chain.seed, chain.tasks)] = chain
@@ -244,7 +242,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
                      f"{report['latency_p99_ms']:.1f} ms over {report['chunks']} chunks; executor holds for a late "
                      f"chunk: {report['late_chunk_holds']}")
     if out is not None:
-        lines.append(f"  results: {out / 'eval.json'}")
+        lines.append(f"  results: {out / SUMMARY_FILE}")
     if report_dir is not None:
         from ssm_vla_policy.eval_report import write_html, write_task_bars
 
@@ -258,7 +256,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         lines.append(f"stopped early: {state['error']} (logs: {report['logs']})")
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "eval.json").write_text(json.dumps(report, indent=1), encoding="utf-8")
+        (out / SUMMARY_FILE).write_text(json.dumps(report, indent=1), encoding="utf-8")
     return CommandResult(report, "\n".join(lines), exit_code=0 if report["ok"] else 1)
 
 
