@@ -6,17 +6,16 @@ leading on from the newest joint state, until it is killed.
 
 from __future__ import annotations
 
-import contextlib
 import sys
 
 import numpy as np
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ssm_vla.interface import DRIVER_JOINT_NAMES
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_ros.chunk_messages import chunk_message
+from ssm_vla_ros.node_runtime import until_shutdown
 
 PERIOD_S, HORIZON = 0.1, 10
 
@@ -45,7 +44,7 @@ def main() -> None:
         pub.publish(chunk_message(rows, "joint_absolute@1", PERIOD_S, state.header.stamp))
 
     node.create_timer(PERIOD_S, send)
-    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
+    with until_shutdown():
         rclpy.spin(node)
 
 

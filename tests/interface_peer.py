@@ -8,16 +8,15 @@ gets an empty response, which the test reports as a mismatch.
 
 from __future__ import annotations
 
-import contextlib
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 import ssm_vla_msgs.msg as msgs
 import ssm_vla_msgs.srv as srvs
 from ros_helpers import filled
+from ssm_vla_ros.node_runtime import until_shutdown
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -50,7 +49,7 @@ def main(seed: int) -> int:
     for name, type_ in service_types().items():
         node.create_service(type_, f"roundtrip/{name}", serve(type_))
     node.get_logger().info("interface peer ready")
-    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
+    with until_shutdown():
         rclpy.spin(node)
     node.destroy_node()
     rclpy.try_shutdown()

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 import rclpy
@@ -144,6 +145,23 @@ class DiagnosticsPublisher:
         self._pub.publish(msg)
 
 
+@contextlib.contextmanager
+def until_shutdown(context: rclpy.context.Context | None = None) -> Iterator[None]:
+    """Around a spin: SIGINT or SIGTERM ending it is the way out, not an error.
+
+    The signal shuts the context down wherever the spin happens to be: in the wait (KeyboardInterrupt,
+    ExternalShutdownException), or under a message take or a wait set being made, which rclpy 7.1 reports as a
+    RuntimeError (RCLError "the given context is not valid"). Such an error while the context (default: rclpy's
+    global one) is still up is real and goes on up."""
+    try:
+        yield
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except RuntimeError:
+        if rclpy.ok(context=context):
+            raise
+
+
 def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[str] | None = None) -> int:
     """Entry point body of every node executable.
 
@@ -166,20 +184,13 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
     # executor's constructor, which leaves a half-made executor whose __del__ prints a traceback.
     executor = SingleThreadedExecutor()
     try:
-        node = node_factory()
-        executor.add_node(node)
-        executor.spin()
+        with until_shutdown():
+            node = node_factory()
+            executor.add_node(node)
+            executor.spin()
     except NodeConfigError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # A SIGINT/SIGTERM shuts the context down under a message take that is already under way,
-        # and rclpy 7.1 reports that as a RuntimeError from take_message: that is the shutdown
-        # asked for, not a failure. While the context is still up it is a real error.
-        if rclpy.ok():
-            raise
     finally:
         executor.shutdown(timeout_sec=1.0)
         if node is not None:

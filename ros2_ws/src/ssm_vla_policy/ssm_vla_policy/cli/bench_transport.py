@@ -44,7 +44,7 @@ def _publisher(duration_s: float, out: str) -> None:
     from sensor_msgs.msg import CameraInfo, Image, JointState
 
     from ssm_vla.interface import CAMERA_NAMES, DRIVER, DRIVER_JOINT_NAMES, camera_topic
-    from ssm_vla_ros.node_runtime import to_time
+    from ssm_vla_ros.node_runtime import to_time, until_shutdown
     from ssm_vla_policy.transport import keep_large_buffers_in_heap
 
     keep_large_buffers_in_heap()
@@ -90,13 +90,13 @@ def _publisher(duration_s: float, out: str) -> None:
     # counted as lost Observations. So the clock starts once every image topic has its subscriber.
     images = [pub for camera in cameras for pub, msg in camera if isinstance(msg, Image)]
     give_up = time.monotonic() + MATCH_TIMEOUT_S
-    with contextlib.suppress(KeyboardInterrupt):
+    with until_shutdown():
         while any(pub.get_subscription_count() == 0 for pub in images) and time.monotonic() < give_up:
             rclpy.spin_once(node, timeout_sec=0.05)
     node.create_timer(1.0 / STATE_HZ, publish_state)
     node.create_timer(1.0 / CAMERA_HZ, publish_frames)
     deadline = time.monotonic() + duration_s
-    with contextlib.suppress(KeyboardInterrupt):
+    with until_shutdown():
         while time.monotonic() < deadline and rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
     Path(out).write_text(json.dumps(sent), encoding="utf-8")
@@ -106,11 +106,10 @@ def _publisher(duration_s: float, out: str) -> None:
 
 def _subscriber(duration_s: float, out: str) -> None:
     import rclpy
-    from rclpy.executors import ExternalShutdownException
 
     from ssm_vla_msgs.msg import Observation
     from ssm_vla_ros import qos
-    from ssm_vla_ros.node_runtime import to_seconds
+    from ssm_vla_ros.node_runtime import to_seconds, until_shutdown
     from ssm_vla_policy.transport import keep_large_buffers_in_heap
 
     keep_large_buffers_in_heap()  # as a consumer of 4 MB Observations should (the policy node)
@@ -126,7 +125,7 @@ def _subscriber(duration_s: float, out: str) -> None:
 
     node.create_subscription(Observation, "observation", on_observation, qos.OBSERVATIONS)
     deadline = time.monotonic() + duration_s
-    with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):  # SIGINT: the run is over
+    with until_shutdown():  # SIGINT: the run is over
         while time.monotonic() < deadline and rclpy.ok():
             rclpy.spin_once(node, timeout_sec=0.1)
     Path(out).write_text(json.dumps(records), encoding="utf-8")
