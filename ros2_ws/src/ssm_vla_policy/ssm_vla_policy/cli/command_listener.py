@@ -13,12 +13,12 @@ import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from sensor_msgs.msg import JointState
 
 from ssm_vla.interface import DRIVER
 from ssm_vla_policy.execution.control_loop import freeze_startup_objects
 from ssm_vla_ros import qos
+from ssm_vla_ros.node_runtime import until_shutdown
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,9 +29,8 @@ def main(argv: list[str] | None = None) -> int:
     node.create_subscription(JointState, DRIVER.joint_command, lambda _: arrivals.append(time.monotonic()), qos.DRIVER_FEEDBACK_BUFFERED)
     freeze_startup_objects()  # as the executor does: a collection here would read as jitter of the stream
     try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        with until_shutdown():
+            rclpy.spin(node)
     finally:
         with open(out, "w", encoding="utf-8") as f:
             json.dump(arrivals, f)
