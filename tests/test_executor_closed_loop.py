@@ -146,7 +146,9 @@ def test_estop_latches_over_ros_until_released_and_go_home_then_works(processes,
 
 def test_go_home_from_the_power_on_rest_pose_reaches_home(processes, ros_node):
     # A real Piper powers on with joint2 and joint3 on their limits; nothing may strand it there.
-    start_bridge(processes, "rest_pose_bridge", timing_mode="realtime", start_pose="rest")
+    # Lock-step: the sim waits for each command, so a busy machine cannot age the joint state and end the move.
+    start_bridge(processes, "rest_pose_bridge", timing_mode="lockstep", lockstep_wait_for="joint_command",
+                 start_pose="rest")
     processes.start([EXECUTOR, "--ros-args", "-p", "auto_enable:=true", "-p", "use_sim_time:=true"])
     states: list[JointState] = []
     ros_node.create_subscription(JointState, "joint_states_single", states.append, 50)
