@@ -1,0 +1,131 @@
+#!/usr/bin/env bash
+# The learning results of docs/BENCHMARKS.md and docs/EVALUATION.md, end to end: scripted demonstrations of
+# variants A-C -> dataset -> F-LAMs -> SSM-VLA, its four ablations and the ACT baseline -> offline validation ->
+# closed-loop single tasks on A -> one comparison table.
+#
+#   tools/experiments/abc_pipeline.sh [--root DIR] [--dry-run] [STAGE ...]   (default root: ./experiments; all stages)
+#   stages: collect dataset lam vla validate eval compare
+#   --dry-run prints each step's command (and whether it is done) without running it.
+#
+# Every stage is resumable and skips what is done: run the same command again after an interruption (a killed
+# machine included) and it goes on. Each finished step leaves DIR/.../NAME.json (the command's --json output);
+# a step without it is resumed (collect --resume, train --resume from RUN/last, eval from its chains.jsonl).
+# Run it in the background, e.g.  nohup tools/experiments/abc_pipeline.sh --root /work > pipeline.log 2>&1 &
+# It takes about 20 hours on 2 cores (collection 1 h, each VLA training 35-60 min, each A evaluation ~75 min).
+#
+# Settings are chosen on A-C only: variant D never appears here, and the evaluation seeds (100000..) are not
+# the tuning seeds (300000.., variant B). Run it from a checkout of one commit: the six evaluations are paired
+# episode by episode, which is meaningful only on one code revision (eval.json records it).
+set -euo pipefail
+
+ROOT=experiments DRY_RUN=0
+while [[ $# -gt 0 ]]; do
+  case $1 in
+    --root) ROOT=$2; shift 2 ;;
+    --dry-run) DRY_RUN=1; shift ;;
+    *) break ;;
+  esac
+done
+STAGES=("$@")
+[[ ${#STAGES[@]} -eq 0 ]] && STAGES=(collect dataset lam vla validate eval compare)
+
+REPO=$(cd "$(dirname "$0")/../.." && pwd)
+SSM=${SSM_VLA:-$REPO/.venv/bin/ssm-vla}
+DATA=$ROOT/data RUNS=$ROOT/runs EVALS=$ROOT/evals
+DS=$DATA/dsABC
+# Torch threads of a training. 1 on a shared 2-core machine: contended OpenMP threads spin (40.6 samples/s with
+# one thread against 3.6 with two, docs/LAM.md); 2 when the machine is otherwise idle.
+THREADS=${THREADS:-1}
+# Every task of the suite (its YAML is the one list of them), sorted as the evaluations before this script ran them.
+TASKS=$("$REPO/.venv/bin/python" -c "from ssm_vla.tasks.suite import load_suite; print(','.join(sorted(load_suite().tasks)))")
+[[ $DRY_RUN == 1 ]] || mkdir -p "$DATA" "$RUNS" "$EVALS"
+
+log() { echo "$(date -u +%FT%TZ) $*"; }
+
+# step NAME.json COMMAND...: run COMMAND (its --json object goes to NAME.json) unless NAME.json exists.
+step() {
+  local done=$1; shift
+  if [[ -s $done ]]; then log "done already: $done"; return; fi
+  if [[ $DRY_RUN == 1 ]]; then echo "$*"; return; fi
+  log "run: $*"
+  "$@" > "$done.part"
+  mv "$done.part" "$done"
+  log "wrote $done"
+}
+
+stage_collect() {
+  local variant seed flag
+  for pair in A:0 B:1000 C:2000; do
+    variant=${pair%%:*} seed=${pair##*:} flag=()
+    [[ -d $DATA/bags$variant ]] && flag=(--resume)
+    step "$DATA/collect$variant.json" nice -n 10 "$SSM" collect --all --episodes 20 --variant "$variant" \
+      --seed "$seed" --camera-size 128 --out "$DATA/bags$variant" "${flag[@]}" --json
+  done
+}
+
+stage_dataset() {
+  # A build that was killed leaves episode files without an index: start it again from nothing.
+  [[ -s $DS.json || $DRY_RUN == 1 ]] || rm -rf "$DS"
+  step "$DS.json" nice -n 10 "$SSM" dataset build "$DATA/bagsA" "$DATA/bagsB" "$DATA/bagsC" --out "$DS" \
+    --val-fraction 0.1 --json
+}
+
+# train FAMILY NAME ARGS...: a fresh run, or the rest of one from RUN/last.
+train() {
+  local family=$1 name=$2; shift 2
+  local run=$RUNS/$name resume=()
+  [[ -e $run/last ]] && resume=(--resume)
+  if [[ -e $run && ! -e $run/last && $DRY_RUN == 0 ]]; then
+    rm -rf "$run"   # started, but no checkpoint yet: nothing to keep, and train refuses a non-empty --out
+  fi
+  step "$run.train.json" nice -n 10 "$SSM" train "$family" --data "$DS" --out "$run" "${resume[@]}" \
+    --set train.threads="$THREADS" "$@" --no-progress --json
+}
+
+stage_lam() {
+  train lam lam-tiny --config tiny
+  train lam lam-tiny-1f --config tiny --ablation one_frame
+}
+
+VLAS=(vla-tiny vla-act vla-no-lam vla-lam1f vla-causal vla-no-depth)
+stage_vla() {
+  local lam=$RUNS/lam-tiny
+  train vla vla-tiny --config tiny --lam "$lam" --set train.val_every=200
+  train vla vla-act --config baseline_act --set train.val_every=200
+  train vla vla-no-lam --config tiny --ablation no_lam --set train.val_every=200
+  train vla vla-lam1f --config tiny --ablation lam_one_frame --lam "$RUNS/lam-tiny-1f" --set train.val_every=200
+  train vla vla-causal --config tiny --ablation causal --lam "$lam" --set train.val_every=200
+  train vla vla-no-depth --config tiny --ablation no_depth --lam "$lam" --set train.val_every=200
+}
+
+stage_validate() {
+  for name in "${VLAS[@]}"; do
+    step "$RUNS/$name.validate.json" nice -n 10 "$SSM" vla validate --ckpt "$RUNS/$name" --data "$DS" --json
+  done
+}
+
+stage_eval() {
+  # Single tasks on the seen variant A, 20 episodes of each task at seeds 100000..100199; two graphs side by side.
+  for name in "${VLAS[@]}"; do
+    step "$EVALS/$name-A-single.json" nice -n 10 "$SSM" eval --checkpoint "$RUNS/$name" --variant A \
+      --chain-length 1 --chains 20 --tasks "$TASKS" --workers 2 --out "$EVALS/$name-A-single" --json
+  done
+}
+
+stage_compare() {
+  local dirs=()
+  if [[ $DRY_RUN == 1 ]]; then echo "$SSM compare ${VLAS[*]/#/$EVALS/} (each -A-single)"; return; fi
+  for name in "${VLAS[@]}"; do dirs+=("$EVALS/$name-A-single"); done
+  "$SSM" compare "${dirs[@]}" --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth" \
+    --figure "$EVALS/compare-A-single.png" | tee "$EVALS/compare-A-single.md"
+  log "wrote $EVALS/compare-A-single.md and $EVALS/compare-A-single.png"
+}
+
+for stage in "${STAGES[@]}"; do  # all checked before any runs: a typo must not wait hours to be found
+  declare -F "stage_$stage" > /dev/null || { echo "unknown stage '$stage' (collect dataset lam vla validate eval compare)" >&2; exit 2; }
+done
+for stage in "${STAGES[@]}"; do
+  log "stage $stage"
+  "stage_$stage"
+done
+log "finished: ${STAGES[*]}"
