@@ -7,7 +7,7 @@ import pytest
 
 from joint_limit_poses import delta_row_past_joint5_limit, on_joint5_limit
 from ssm_vla.robot.description import HOME_ARM_POSITIONS, load_description
-from ssm_vla.robot.kinematics import PiperKinematics
+from ssm_vla.robot.kinematics import PiperKinematics, pose_matrix, top_down_rotation
 from ssm_vla_policy.execution.chunks import (
     EXACT_REACH,
     Chunk,
@@ -94,6 +94,51 @@ def test_a_row_past_a_joint_limit_by_more_than_the_tolerance_rejects_the_chunk()
 def test_without_a_reach_tolerance_only_exact_solutions_are_followed():
     with pytest.raises(ChunkRejected, match="step 0: no IK solution"):
         plan_from_joint5_limit(turn_past_joint5_limit(0.005), EXACT_REACH)
+
+
+def tilting_rows(rad_per_row: float, rows: int = 5) -> Chunk:
+    """ee_delta rows that only tilt the tool about base y: a policy's drift in dry, row by row."""
+    actions = np.zeros((rows, 7))
+    actions[:, 4], actions[:, 6] = rad_per_row, 0.03
+    return chunk(actions)
+
+
+# Above a drawer handle of variant B, tool down: joint5 is at 1.06 of its 1.22 rad.
+OVER_THE_HANDLE = KIN.inverse(pose_matrix([0.368, -0.207, 0.04], top_down_rotation(0.0)), HOME).q
+
+
+def plan_over_the_handle(c, tool_orientation):
+    return plan_chunk(c, OVER_THE_HANDLE, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, inside, EXACT_REACH,
+                      tool_orientation)
+
+
+def test_a_tool_tilted_row_by_row_meets_joint5_s_limit_when_orientation_is_free():
+    with pytest.raises(ChunkRejected, match="step 3: no IK solution"):
+        plan_over_the_handle(tilting_rows(0.03), "free")
+
+
+def test_top_down_keeps_the_tool_pointing_down_with_its_heading_and_position():
+    planned = plan_over_the_handle(tilting_rows(0.03), "top_down")
+    start = KIN.forward(OVER_THE_HANDLE)
+    for target in planned.targets:
+        reached = KIN.forward(target[:6])
+        assert reached[:3, :3] == pytest.approx(start[:3, :3], abs=1e-3)
+        assert reached[:3, 3] == pytest.approx(start[:3, 3], abs=1e-3)
+
+
+def test_top_down_still_follows_the_rows_heading():
+    actions = np.zeros((4, 7))
+    actions[:, 5], actions[:, 6] = 0.05, 0.03  # drz: turn about the vertical
+    planned = plan(chunk(actions), workspace=inside)
+    free_final = KIN.forward(planned.targets[-1, :6])[:3, :3]
+    down = plan_chunk(chunk(actions), HOME, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, inside, EXACT_REACH,
+                      "top_down")
+    assert KIN.forward(down.targets[-1, :6])[:3, :3] == pytest.approx(free_final, abs=1e-3)  # HOME is top-down
+
+
+def test_an_unknown_tool_orientation_is_refused():
+    with pytest.raises(ValueError, match="tool_orientation must be one of free, top_down"):
+        plan_over_the_handle(tilting_rows(0.0), "level")
 
 
 def test_a_chunk_leaving_the_workspace_is_rejected():

@@ -9,7 +9,7 @@ import pytest
 from joint_limit_poses import on_joint5_limit, pose_past_joint5_limit
 from piper_sim_bridge.world import PiperWorld
 from ssm_vla.robot.description import CAMERA_OPTICAL_FRAMES, HOME_ARM_POSITIONS, TCP_FRAME
-from ssm_vla.robot.kinematics import PiperKinematics, pose_matrix, top_down_rotation
+from ssm_vla.robot.kinematics import PiperKinematics, nearest_top_down, pose_matrix, top_down_rotation
 
 FRAMES = (TCP_FRAME, *CAMERA_OPTICAL_FRAMES.values(), "link7", "link8")
 HOME = np.array(HOME_ARM_POSITIONS)
@@ -162,3 +162,12 @@ def test_pose_matrix_puts_position_and_rotation_in_a_homogeneous_transform():
     assert np.array_equal(T[:3, :3], R) and np.array_equal(T[:3, 3], [0.1, 0.2, 0.3])
     assert np.array_equal(T[3], [0, 0, 0, 1])
     assert np.array_equal(pose_matrix([1, 2, 3])[:3, :3], np.eye(3))
+
+
+def test_the_nearest_top_down_rotation_keeps_the_heading_and_takes_out_the_tilt():
+    heading = top_down_rotation(0.7)
+    tilted = pin.exp3(np.array([0.12, -0.08, 0.0])) @ heading
+    assert nearest_top_down(heading) == pytest.approx(heading, abs=1e-12)
+    assert nearest_top_down(tilted) == pytest.approx(heading, abs=0.02)
+    nearest = nearest_top_down(tilted)
+    assert np.linalg.det(nearest) == pytest.approx(1.0) and nearest[:, 2] == pytest.approx([0, 0, -1])

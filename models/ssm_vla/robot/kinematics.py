@@ -56,6 +56,15 @@ def top_down_rotation(yaw: float = 0.0) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def nearest_top_down(rotation: np.ndarray) -> np.ndarray:
+    """The top-down tool rotation closest to `rotation` (chordal distance): the same heading, the tilt taken out.
+
+    trace(top_down_rotation(yaw).T @ R) = cos(yaw) (R00 - R11) + sin(yaw) (R10 + R01) - R22, greatest at the yaw
+    below; a tool turned a half turn over (both terms 0) has no nearest heading, and keeps yaw 0."""
+    R = np.asarray(rotation, dtype=float)
+    return top_down_rotation(float(np.arctan2(R[1, 0] + R[0, 1], R[0, 0] - R[1, 1])))
+
+
 class PiperKinematics:
     def __init__(self, description: RobotDescription | None = None):
         self.description = description or load_description()

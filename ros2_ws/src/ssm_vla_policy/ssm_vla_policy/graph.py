@@ -85,6 +85,7 @@ class GraphOptions:
     flow_noise: str = "zero"
     policy_threads: int = 0  # torch threads of the policy; 0: torch's default
     aggregation: str = ""  # how the executor combines overlapping chunks (replace, temporal_ensemble, first_k); "": its default
+    tool_orientation: str = ""  # the executor's: free, or top_down (each row's tilt taken out); "": its default
     # the robot cell's params file (config/robot.yaml explains it); empty: the shipped robot.yaml for the robot
     # profile, none for the sim (whose cell is the code's defaults, which robot.yaml ships)
     cell_params: str = ""
@@ -149,6 +150,8 @@ def build_graph(options: GraphOptions | None = None) -> Graph:
         executor_parameters["lockstep_chunk_delay_s"] = round(latency + 2 * DRIVER_PERIOD_S, 6)
     if options.aggregation:
         executor_parameters["aggregation"] = options.aggregation
+    if options.tool_orientation:
+        executor_parameters["tool_orientation"] = options.tool_orientation
     if options.profile == "robot":
         executor_parameters["realtime_priority"] = ROBOT_CONTROL_PRIORITY
     nodes.append(NodeSpec("ssm_vla_policy", "executor", "executor", executor_parameters, remappings=executor_remaps))

@@ -62,6 +62,7 @@ class ExecutorParameters(WorkspaceParameters):
     max_chunk_age_s: float = mirror(ExecutorConfig, "max_chunk_age_s")
     ik_reach_position_m: float = mirror(ExecutorConfig, "ik_reach_position_m")
     ik_reach_rotation_rad: float = mirror(ExecutorConfig, "ik_reach_rotation_rad")
+    tool_orientation: str = mirror(ExecutorConfig, "tool_orientation")
     cycle_trigger: str = param(
         "joint_state", "What runs a control cycle: 'joint_state' (each driver state, 200 Hz; needed for lock-step "
         "sim) or 'timer' (a 200 Hz control thread on absolute deadlines).", choices=CYCLE_TRIGGERS)
@@ -87,7 +88,8 @@ class ExecutorParameters(WorkspaceParameters):
         return ExecutorConfig(command_period_s=1.0 / self.command_rate_hz, aggregation=self.aggregation,
                               first_k=self.first_k, ensemble_decay=self.ensemble_decay,
                               max_chunk_age_s=self.max_chunk_age_s, ik_reach_position_m=self.ik_reach_position_m,
-                              ik_reach_rotation_rad=self.ik_reach_rotation_rad, velocity_scale=safety.velocity_scale,
+                              ik_reach_rotation_rad=self.ik_reach_rotation_rad,
+                              tool_orientation=self.tool_orientation, velocity_scale=safety.velocity_scale,
                               safety=safety)
 
 

@@ -60,7 +60,8 @@ def _run_identity(args: argparse.Namespace) -> dict:
             "flow_noise": args.flow_noise,
             "time_limit_s": args.time_limit, "instructions": _instructions(args.instructions),
             # only when asked for: runs made before the option existed used the executor's default and resume as such
-            **({"aggregation": args.aggregation} if args.aggregation else {})}
+            **({"aggregation": args.aggregation} if args.aggregation else {}),
+            **({"tool_orientation": args.tool_orientation} if args.tool_orientation else {})}
 
 
 def _executor_default(name: str):
@@ -74,6 +75,14 @@ def _check_aggregation(text: str) -> None:
 
     if text and text not in AGGREGATION_MODES:
         raise CliError(f"--aggregation must be one of {', '.join(AGGREGATION_MODES)}, got {text!r}", exit_code=2)
+
+
+def _check_tool_orientation(text: str) -> None:
+    from ssm_vla_policy.execution.chunks import TOOL_ORIENTATIONS
+
+    if text and text not in TOOL_ORIENTATIONS:
+        raise CliError(f"--tool-orientation must be one of {', '.join(TOOL_ORIENTATIONS)}, got {text!r}",
+                       exit_code=2)
 
 
 def _chain_record(chain) -> dict:
@@ -117,7 +126,7 @@ def _graph_options(args: argparse.Namespace, camera_size: int) -> GraphOptions:
                         expert_policy=expert, checkpoint="" if expert else args.checkpoint_path,
                         device=args.device, camera_size=camera_size, policy_latency_s=args.latency,
                         replan_every=args.replan_every, policy_threads=args.threads, flow_noise=args.flow_noise,
-                        aggregation=args.aggregation, robot_model=False)
+                        aggregation=args.aggregation, tool_orientation=args.tool_orientation, robot_model=False)
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:
@@ -127,6 +136,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     if args.chains < 1 or args.chain_length < 1 or args.workers < 1:
         raise CliError("--chains, --chain-length and --workers must be at least 1", exit_code=2)
     _check_aggregation(args.aggregation)
+    _check_tool_orientation(args.tool_orientation)
     args.checkpoint_path = ""
     if args.policy == "model":
         checkpoint, camera_size = policy_for_graph(args.checkpoint)
@@ -213,6 +223,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
         "timing": args.timing, "policy_latency_s": args.latency if args.policy == "model" else None,
         "replan_every": args.replan_every, "flow_noise": args.flow_noise,
         "aggregation": args.aggregation or _executor_default("aggregation"),
+        "tool_orientation": args.tool_orientation or _executor_default("tool_orientation"),
         "time_limit_s": args.time_limit,
         **(figures.latency() if figures else {}),
         "late_chunk_holds": figures.late_chunk_holds if figures else None,
@@ -294,6 +305,9 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                         help="how the executor combines overlapping chunks (its `aggregation` parameter; default: "
                              "the executor's, replace): replace, temporal_ensemble (ACT's, usually with "
                              "--replan-every 1) or first_k")
+    parser.add_argument("--tool-orientation", default="",
+                        help="the executor's `tool_orientation`: free (its default: each row's orientation) or "
+                             "top_down (the tool kept pointing down, each row's heading kept)")
     parser.add_argument("--workers", type=int, default=1,
                         help="graphs run side by side, each on its own ROS domain (for bigger machines; the same "
                              "results as one)")

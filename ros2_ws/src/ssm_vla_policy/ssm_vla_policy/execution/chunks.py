@@ -6,6 +6,10 @@ make in one control period) rejects it, with the reason, and nothing of it is ex
 
 "Unreachable" allows a small residual (`ReachTolerance`): a row IK cannot meet exactly, because it asks a
 millimetre past a joint limit, is followed at the nearest pose the joints reach when that is close enough.
+
+With `tool_orientation="top_down"` every row's orientation is first replaced by the nearest top-down one (its
+heading kept): for a cell whose tasks all take objects from above, where a policy's tilt is noise that adds up
+step by step (ee_delta rows are relative) until the wrist meets joint5's limit.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from ssm_vla.action_space import ActionSpace, get_action_space, tcp_poses, validate_actions
 from ssm_vla.robot.description import HOME_ARM_POSITIONS
-from ssm_vla.robot.kinematics import PiperKinematics
+from ssm_vla.robot.kinematics import PiperKinematics, nearest_top_down
 
 from ssm_vla_ros.chunk_messages import Chunk
 
@@ -27,6 +31,7 @@ MAX_HORIZON = 100
 # Ruckig fails inside the control cycle (ValueError, not a refusal) on a row days apart; the stack's rows
 # are 0.1 s apart, and a row a few seconds apart is no control period anyone means.
 MAX_CONTROL_PERIOD_S = 5.0
+TOOL_ORIENTATIONS = ("free", "top_down")  # what plan_chunk does with a row's tool orientation
 
 
 class ChunkRejected(ValueError):
@@ -104,14 +109,20 @@ def plan_chunk(
     gripper_max: float,
     workspace_problem: Callable[[np.ndarray], str | None],
     reach: ReachTolerance = EXACT_REACH,
+    tool_orientation: str = "free",
 ) -> PlannedChunk:
     """Joint targets for every step of a (timing-checked) chunk, or ChunkRejected."""
+    if tool_orientation not in TOOL_ORIENTATIONS:
+        raise ValueError(f"tool_orientation must be one of {', '.join(TOOL_ORIENTATIONS)}, got {tool_orientation!r}")
     space, actions = unpack(chunk)
     near_rows = 0
     if space.kind == "joint_absolute":
         targets = actions.copy()
     else:
         poses = tcp_poses(space, actions, kinematics.forward(arm_q_at_stamp))
+        if tool_orientation == "top_down":
+            for pose in poses:
+                pose[:3, :3] = nearest_top_down(pose[:3, :3])
         # The cheap refusal first: IK spends all its iterations on a pose it cannot reach (a bad policy's 1000 m
         # took ~100 ms per row), and it runs under the executor's lock, where the control loop waits for it.
         for i, pose in enumerate(poses):

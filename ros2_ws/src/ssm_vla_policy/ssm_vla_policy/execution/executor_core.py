@@ -23,6 +23,7 @@ from ssm_vla_policy.execution.chunks import (
     Chunk,
     ChunkRejected,
     PlannedChunk,
+    TOOL_ORIENTATIONS,
     ReachTolerance,
     check_timing,
     plan_chunk,
@@ -84,6 +85,10 @@ class ExecutorConfig:
     ik_reach_rotation_rad: float = bounded(
         0.0175, 0.0, 0.1, "The same for the tool's orientation (rad): how far from a row's the nearest reachable "
         "pose may be turned.")
+    tool_orientation: str = param(
+        "free", "free: follow each row's tool orientation; top_down: keep the tool pointing straight down (each "
+        "row's nearest top-down orientation, its heading kept), for a cell whose tasks all grasp from above. "
+        "Joint-space chunks are followed as they are.", choices=TOOL_ORIENTATIONS)
     velocity_scale: float = 1.0  # of the firmware/URDF speed limits
     acceleration_scale: float = 1.0
     # Seconds between commands: the driver's 200 Hz, or slower for a driver that cannot take that many.
@@ -224,7 +229,8 @@ class ExecutorCore:
             box = self.config.safety.workspace
             planned = plan_chunk(chunk, measured[:6], self.kinematics, self.limits.max_velocity,
                                  self.description.gripper_max_opening,
-                                 lambda p: (v := check_workspace(p, box)) and v.detail, self._reach)
+                                 lambda p: (v := check_workspace(p, box)) and v.detail, self._reach,
+                                 self.config.tool_orientation)
         except ChunkRejected as exc:
             self.counters.chunks_rejected += 1
             self.counters.last_rejection = str(exc)

@@ -95,7 +95,8 @@ class ExecutorNode(Node):
             self._loop.start()
         config = self._core.config
         self.get_logger().info(
-            f"executor up: {config.aggregation} aggregation, cycles on {self._trigger}, "
+            f"executor up: {config.aggregation} aggregation, tool orientation {config.tool_orientation}, "
+            f"cycles on {self._trigger}, "
             f"{'DRY RUN (no commands sent)' if config.safety.dry_run else 'commands on ' + DRIVER.joint_command}; "
             "waiting for joint states")
 
@@ -279,6 +280,7 @@ class ExecutorNode(Node):
             diagnostic_status(level, "executor: motion", state.value + (f" ({self._last.reason})" if self._last and
                                                                         self._last.reason else ""), {
                 "dry_run": core.config.safety.dry_run, "aggregation": core.config.aggregation,
+                "tool_orientation": core.config.tool_orientation,
                 "chunk_age_s": f"{chunk_age:.3f}" if chunk_age is not None else "none"}),
             diagnostic_status(WARN if counters.chunks_rejected else OK, "executor: chunks",
                               counters.last_rejection or "no chunk rejected", {
