@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from geometry_msgs.msg import Pose, PoseStamped
 from piper_msgs.msg import PiperStatusMsg
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -232,14 +233,31 @@ class SimBridgeNode(Node):
         self._thread = threading.Thread(target=self._loop, name="sim-loop", daemon=True)
         self._thread.start()
         try:
-            if not first.done.wait(RESET_TIMEOUT_S) or not first.result[0]:
-                raise NodeConfigError(f"first episode: {first.result[1] if first.result else 'timed out'}")
+            self._wait_for_first_episode(first)
         except BaseException:
             # Also a SIGINT that lands before the first episode is up: nobody holds this half-made
             # node to destroy it, and a sim loop left running would die with the interpreter mid-tick.
             self._stop_loop()
             raise
         self.get_logger().info(f"{self._mode} mode, variant {self._variant}; {first.result[1]}")
+
+    def _wait_for_first_episode(self, first: _ResetRequest) -> None:
+        """Until the sim loop has started the first episode, or NodeConfigError saying why it did not.
+
+        The node is on the graph while it waits, so a SIGINT may land here. Under rclpy that raises nothing in this
+        thread: it shuts the context down, and the loop's reset may then end on a publish refused (its request
+        released unserved). Waiting out RESET_TIMEOUT_S would keep the process alive for 30 s, so the wait ends
+        with the context, as the spin would have."""
+        deadline = time.monotonic() + RESET_TIMEOUT_S
+        while not first.done.wait(0.1):
+            if not self.context.ok():
+                raise ExternalShutdownException()
+            if time.monotonic() > deadline:
+                raise NodeConfigError("first episode: timed out")
+        if not self.context.ok():
+            raise ExternalShutdownException()
+        if first.result is None or not first.result[0]:
+            raise NodeConfigError(f"first episode: {first.result[1] if first.result else 'the sim loop ended'}")
 
     # -- inputs ----------------------------------------------------------------------------------
     def _on_enable(self, msg: Bool) -> None:
@@ -332,6 +350,9 @@ class SimBridgeNode(Node):
         if not pending.done.wait(RESET_TIMEOUT_S):
             response.success, response.message = False, f"the sim loop did not reset within {RESET_TIMEOUT_S} s"
             return response
+        if pending.result is None:  # released unserved: the loop ended (shutting down, or an error it logged)
+            response.success, response.message = False, "the sim loop ended before it could reset"
+            return response
         response.success, response.message = pending.result
         if pending.status is not None:
             response.status = pending.status  # as the episode started (the loop has moved on since)
@@ -342,12 +363,19 @@ class SimBridgeNode(Node):
         served = False
         while not self._requests.empty():
             pending = self._requests.get_nowait()
-            pending.result = self._reset(pending.tasks, pending.seed, pending.variant, pending.instructions)
-            if self._run is not None:
-                pending.status = episode_status(self._run, self._episode_id, self._world.sim_time)
-            pending.done.set()
+            try:
+                pending.result = self._reset(pending.tasks, pending.seed, pending.variant, pending.instructions)
+                if self._run is not None:
+                    pending.status = episode_status(self._run, self._episode_id, self._world.sim_time)
+            finally:  # also when the reset ends in an error: its asker must not wait out RESET_TIMEOUT_S
+                pending.done.set()
             served = True
         return served
+
+    def _release_requests(self) -> None:
+        """Resets still queued when the loop ends are released unserved (result None): nobody will serve them."""
+        while not self._requests.empty():
+            self._requests.get_nowait().done.set()
 
     def _reset(self, tasks: list[str], seed: int, variant: str, instructions=()) -> tuple[bool, str]:
         try:
@@ -383,6 +411,8 @@ class SimBridgeNode(Node):
                 raise
             # SIGINT/SIGTERM shut the context down under a publish (even one still in __init__'s
             # first reset): the loop simply ends with the node.
+        finally:
+            self._release_requests()
 
     def _run_loop(self) -> None:
         period = 1.0 / CONTROL_HZ
