@@ -32,8 +32,8 @@ def chunk(actions, space="ee_delta@1", stamp=10.0, period=0.1):
     return Chunk(stamp, space, actions.shape[0], actions.shape[1], period, actions.ravel())
 
 
-def plan(c, workspace=inside, reach=EXACT_REACH):
-    return plan_chunk(c, HOME, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, workspace, reach)
+def plan(c, workspace=inside, reach=EXACT_REACH, tool_orientation="free"):
+    return plan_chunk(c, HOME, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, workspace, reach, tool_orientation)
 
 
 def turn_past_joint5_limit(past_rad: float) -> Chunk:
@@ -129,10 +129,8 @@ def test_top_down_keeps_the_tool_pointing_down_with_its_heading_and_position():
 def test_top_down_still_follows_the_rows_heading():
     actions = np.zeros((4, 7))
     actions[:, 5], actions[:, 6] = 0.05, 0.03  # drz: turn about the vertical
-    planned = plan(chunk(actions), workspace=inside)
-    free_final = KIN.forward(planned.targets[-1, :6])[:3, :3]
-    down = plan_chunk(chunk(actions), HOME, KIN, MAX_SPEED, DESCRIPTION.gripper_max_opening, inside, EXACT_REACH,
-                      "top_down")
+    free_final = KIN.forward(plan(chunk(actions)).targets[-1, :6])[:3, :3]
+    down = plan(chunk(actions), tool_orientation="top_down")
     assert KIN.forward(down.targets[-1, :6])[:3, :3] == pytest.approx(free_final, abs=1e-3)  # HOME is top-down
 
 

@@ -82,6 +82,12 @@ def test_an_unknown_aggregation_is_refused_in_one_line_before_any_graph_starts()
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
 
 
+def test_an_unknown_tool_orientation_is_refused_in_one_line_before_any_graph_starts():
+    done = ssm_vla("eval", "--tool-orientation", "level", "--chains", "1", timeout=60)
+    assert done.returncode == 2 and "--tool-orientation must be one of free, top_down" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
 def test_the_replan_schedule_answers_the_first_observation_then_every_nth():
     schedule = ReplanSchedule(3)
     assert [schedule.due() for _ in range(7)] == [True, False, False, True, False, False, True]

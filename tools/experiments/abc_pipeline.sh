@@ -114,10 +114,11 @@ stage_eval() {
 
 stage_compare() {
   local dirs=()
-  if [[ $DRY_RUN == 1 ]]; then echo "$SSM compare ${VLAS[*]/#/$EVALS/} (each -A-single)"; return; fi
   for name in "${VLAS[@]}"; do dirs+=("$EVALS/$name-A-single"); done
-  "$SSM" compare "${dirs[@]}" --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth" \
-    --figure "$EVALS/compare-A-single.png" | tee "$EVALS/compare-A-single.md"
+  local command=("$SSM" compare "${dirs[@]}" --figure "$EVALS/compare-A-single.png"
+                 --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth")
+  if [[ $DRY_RUN == 1 ]]; then echo "${command[*]}"; return; fi
+  "${command[@]}" | tee "$EVALS/compare-A-single.md"
   log "wrote $EVALS/compare-A-single.md and $EVALS/compare-A-single.png"
 }
 

@@ -249,12 +249,10 @@ class SimBridgeNode(Node):
         released unserved). Waiting out RESET_TIMEOUT_S would keep the process alive for 30 s, so the wait ends
         with the context, as the spin would have."""
         deadline = time.monotonic() + RESET_TIMEOUT_S
-        while not first.done.wait(0.1):
-            if not self.context.ok():
-                raise ExternalShutdownException()
+        while self.context.ok() and not first.done.wait(0.1):
             if time.monotonic() > deadline:
                 raise NodeConfigError("first episode: timed out")
-        if not self.context.ok():
+        if not self.context.ok():  # also a reset released unserved because the loop ended with the context
             raise ExternalShutdownException()
         if first.result is None or not first.result[0]:
             raise NodeConfigError(f"first episode: {first.result[1] if first.result else 'the sim loop ended'}")

@@ -70,19 +70,15 @@ def _executor_default(name: str):
     return getattr(ExecutorConfig, name)
 
 
-def _check_aggregation(text: str) -> None:
-    from ssm_vla_policy.execution.aggregation import AGGREGATION_MODES
-
-    if text and text not in AGGREGATION_MODES:
-        raise CliError(f"--aggregation must be one of {', '.join(AGGREGATION_MODES)}, got {text!r}", exit_code=2)
-
-
-def _check_tool_orientation(text: str) -> None:
+def _check_executor_choices(args: argparse.Namespace) -> None:
+    """--aggregation and --tool-orientation: empty (the executor's default) or one of its values."""
+    from ssm_vla_policy.execution.aggregation import AGGREGATION_MODES  # pinocchio and ruckig: only when running
     from ssm_vla_policy.execution.chunks import TOOL_ORIENTATIONS
 
-    if text and text not in TOOL_ORIENTATIONS:
-        raise CliError(f"--tool-orientation must be one of {', '.join(TOOL_ORIENTATIONS)}, got {text!r}",
-                       exit_code=2)
+    for option, text, choices in (("--aggregation", args.aggregation, AGGREGATION_MODES),
+                                  ("--tool-orientation", args.tool_orientation, TOOL_ORIENTATIONS)):
+        if text and text not in choices:
+            raise CliError(f"{option} must be one of {', '.join(choices)}, got {text!r}", exit_code=2)
 
 
 def _chain_record(chain) -> dict:
@@ -135,8 +131,7 @@ def _handler(args: argparse.Namespace) -> CommandResult:
 
     if args.chains < 1 or args.chain_length < 1 or args.workers < 1:
         raise CliError("--chains, --chain-length and --workers must be at least 1", exit_code=2)
-    _check_aggregation(args.aggregation)
-    _check_tool_orientation(args.tool_orientation)
+    _check_executor_choices(args)
     args.checkpoint_path = ""
     if args.policy == "model":
         checkpoint, camera_size = policy_for_graph(args.checkpoint)
