@@ -76,3 +76,57 @@ def test_an_unknown_stage_is_refused_with_exit_2(tmp_path):
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "unknown stage 'evaluate'" in result.stderr
+
+
+FAKE_SSM = """#!/usr/bin/env bash
+# Stands in for ssm-vla: records which step ran when, and prints the --json object a step keeps.
+args=("$@")
+for i in "${!args[@]}"; do
+  case ${args[i]} in
+    --out) name=$(basename "${args[i+1]}") ;;
+    --ckpt) name=$(basename "${args[i+1]}").validate ;;
+  esac
+done
+echo "start $name $(date +%s.%N)" >> "$FAKE_LOG"
+sleep 0.3
+[[ $name == vla-no-depth ]] && sleep 1  # the last training ends well after the others
+echo "end $name $(date +%s.%N)" >> "$FAKE_LOG"
+echo '{"ok": true}'
+"""
+
+
+def run_copies(root: Path, copies: int, *stages: str) -> list[tuple[str, str, float]]:
+    """Start `copies` copies of the pipeline at once on a stand-in ssm-vla; the (event, step, time) they logged."""
+    fake = root / "fake-ssm-vla"
+    root.mkdir(parents=True, exist_ok=True)
+    fake.write_text(FAKE_SSM)
+    fake.chmod(0o755)
+    env = {"PATH": "/usr/bin:/bin", "SSM_VLA": str(fake), "FAKE_LOG": str(root / "fake.log")}
+    procs = [subprocess.Popen(["bash", str(SCRIPT), "--root", str(root), *stages], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(copies)]
+    for proc in procs:
+        out, _ = proc.communicate(timeout=120)
+        assert proc.returncode == 0, out
+    return [(event, name, float(t)) for event, name, t in
+            (line.split() for line in (root / "fake.log").read_text().splitlines())]
+
+
+def test_copies_side_by_side_run_each_step_once(tmp_path):
+    events = run_copies(tmp_path / "root", 2, "vla")
+    started = sorted(name for event, name, _ in events if event == "start")
+    assert started == sorted(["vla-tiny", "vla-act", "vla-no-lam", "vla-lam1f", "vla-causal", "vla-no-depth"])
+    assert all((tmp_path / "root" / "runs" / f"{name}.train.json").read_text().strip() == '{"ok": true}'
+               for name in started)
+
+
+def test_copies_share_the_work_of_a_stage(tmp_path):
+    events = run_copies(tmp_path / "root", 2, "vla")
+    spans = {name: [t for event, n, t in events if n == name] for _, name, _ in events}
+    assert any(s[0] < t[1] and t[0] < s[1] for a, s in spans.items() for b, t in spans.items() if a != b)
+
+
+def test_a_copy_waits_for_the_steps_another_took_before_its_next_stage(tmp_path):
+    events = run_copies(tmp_path / "root", 2, "vla", "validate")
+    last_training_end = max(t for event, name, t in events if event == "end" and "validate" not in name)
+    first_validation = min(t for event, name, t in events if event == "start" and "validate" in name)
+    assert first_validation > last_training_end

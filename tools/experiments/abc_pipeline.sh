@@ -13,6 +13,11 @@
 # Run it in the background, e.g.  nohup tools/experiments/abc_pipeline.sh --root /work > pipeline.log 2>&1 &
 # It takes about 20 hours on 2 cores (collection 1 h, each VLA training 35-60 min, each A evaluation ~75 min).
 #
+# Copies of it started side by side share the work, one step each at a time: a step is taken under NAME.json.lock,
+# a copy that finds it taken goes on to the next step, and waits for the taken ones before its next stage. A
+# training uses one core (THREADS=1), so two copies keep a 2-core machine busy through the six trainings; give
+# each EVAL_WORKERS=1 so that their evaluations do not run four graphs on two cores.
+#
 # Settings are chosen on A-C only: variant D never appears here, and the evaluation seeds (100000..) are not
 # the tuning seeds (300000.., variant B). Run it from a checkout of one commit: the six evaluations are paired
 # episode by episode, which is meaningful only on one code revision (eval.json records it).
@@ -36,37 +41,75 @@ DS=$DATA/dsABC
 # Torch threads of a training. 1 on a shared 2-core machine: contended OpenMP threads spin (40.6 samples/s with
 # one thread against 3.6 with two, docs/LAM.md); 2 when the machine is otherwise idle.
 THREADS=${THREADS:-1}
+# Graphs of one evaluation side by side (eval --workers): the results are the same for any number.
+EVAL_WORKERS=${EVAL_WORKERS:-2}
 # Every task of the suite (its YAML is the one list of them), sorted as the evaluations before this script ran them.
 TASKS=$("$REPO/.venv/bin/python" -c "from ssm_vla.tasks.suite import load_suite; print(','.join(sorted(load_suite().tasks)))")
 [[ $DRY_RUN == 1 ]] || mkdir -p "$DATA" "$RUNS" "$EVALS"
 
 log() { echo "$(date -u +%FT%TZ) $*"; }
 
-# step NAME.json COMMAND...: run COMMAND (its --json object goes to NAME.json) unless NAME.json exists.
-step() {
+# claim NAME.json: true when this copy is to run the step. False when its result is on disk or another copy holds
+# its lock (that one is waited for before the next stage). A true claim holds the lock until run_step ends.
+TAKEN=() LOCK_FD=
+claim() {
+  local done=$1
+  if [[ -s $done ]]; then log "done already: $done"; return 1; fi
+  [[ $DRY_RUN == 1 ]] && return 0
+  exec {LOCK_FD}> "$done.lock"
+  if ! flock -n "$LOCK_FD"; then
+    exec {LOCK_FD}>&-
+    log "taken by another copy: $done"
+    TAKEN+=("$done")
+    return 1
+  fi
+  if [[ -s $done ]]; then  # the other copy finished it between the two checks
+    exec {LOCK_FD}>&-
+    log "done already: $done"
+    return 1
+  fi
+}
+
+# run_step NAME.json COMMAND...: run COMMAND of a claimed step; its --json object goes to NAME.json.
+run_step() {
   local done=$1; shift
-  if [[ -s $done ]]; then log "done already: $done"; return; fi
   if [[ $DRY_RUN == 1 ]]; then echo "$*"; return; fi
   log "run: $*"
   "$@" > "$done.part"
   mv "$done.part" "$done"
+  exec {LOCK_FD}>&-
   log "wrote $done"
+}
+
+step() { claim "$1" || return 0; run_step "$@"; }
+
+# The steps other copies took: the next stage may need their results.
+wait_for_taken() {
+  local done
+  for done in "${TAKEN[@]}"; do
+    log "waiting for another copy: $done"
+    flock "$done.lock" true
+    [[ -s $done ]] || { log "the copy that took $done stopped without its result; run the script again"; exit 1; }
+  done
+  TAKEN=()
 }
 
 stage_collect() {
   local variant seed flag
   for pair in A:0 B:1000 C:2000; do
     variant=${pair%%:*} seed=${pair##*:} flag=()
+    claim "$DATA/collect$variant.json" || continue
     [[ -d $DATA/bags$variant ]] && flag=(--resume)
-    step "$DATA/collect$variant.json" nice -n 10 "$SSM" collect --all --episodes 20 --variant "$variant" \
+    run_step "$DATA/collect$variant.json" nice -n 10 "$SSM" collect --all --episodes 20 --variant "$variant" \
       --seed "$seed" --camera-size 128 --out "$DATA/bags$variant" "${flag[@]}" --json
   done
 }
 
 stage_dataset() {
   # A build that was killed leaves episode files without an index: start it again from nothing.
-  [[ -s $DS.json || $DRY_RUN == 1 ]] || rm -rf "$DS"
-  step "$DS.json" nice -n 10 "$SSM" dataset build "$DATA/bagsA" "$DATA/bagsB" "$DATA/bagsC" --out "$DS" \
+  claim "$DS.json" || return 0
+  [[ $DRY_RUN == 1 ]] || rm -rf "$DS"
+  run_step "$DS.json" nice -n 10 "$SSM" dataset build "$DATA/bagsA" "$DATA/bagsB" "$DATA/bagsC" --out "$DS" \
     --val-fraction 0.1 --json
 }
 
@@ -74,11 +117,12 @@ stage_dataset() {
 train() {
   local family=$1 name=$2; shift 2
   local run=$RUNS/$name resume=()
+  claim "$run.train.json" || return 0  # before anything below touches the run directory
   [[ -e $run/last ]] && resume=(--resume)
   if [[ -e $run && ! -e $run/last && $DRY_RUN == 0 ]]; then
     rm -rf "$run"   # started, but no checkpoint yet: nothing to keep, and train refuses a non-empty --out
   fi
-  step "$run.train.json" nice -n 10 "$SSM" train "$family" --data "$DS" --out "$run" "${resume[@]}" \
+  run_step "$run.train.json" nice -n 10 "$SSM" train "$family" --data "$DS" --out "$run" "${resume[@]}" \
     --set train.threads="$THREADS" "$@" --no-progress --json
 }
 
@@ -108,7 +152,7 @@ stage_eval() {
   # Single tasks on the seen variant A, 20 episodes of each task at seeds 100000..100199; two graphs side by side.
   for name in "${VLAS[@]}"; do
     step "$EVALS/$name-A-single.json" nice -n 10 "$SSM" eval --checkpoint "$RUNS/$name" --variant A \
-      --chain-length 1 --chains 20 --tasks "$TASKS" --workers 2 --out "$EVALS/$name-A-single" --json
+      --chain-length 1 --chains 20 --tasks "$TASKS" --workers "$EVAL_WORKERS" --out "$EVALS/$name-A-single" --json
   done
 }
 
@@ -118,7 +162,10 @@ stage_compare() {
   local command=("$SSM" compare "${dirs[@]}" --figure "$EVALS/compare-A-single.png"
                  --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth")
   if [[ $DRY_RUN == 1 ]]; then echo "${command[*]}"; return; fi
+  exec {LOCK_FD}> "$EVALS/compare-A-single.md.lock"
+  flock -n "$LOCK_FD" || { log "another copy writes the comparison"; return; }
   "${command[@]}" | tee "$EVALS/compare-A-single.md"
+  exec {LOCK_FD}>&-
   log "wrote $EVALS/compare-A-single.md and $EVALS/compare-A-single.png"
 }
 
@@ -126,7 +173,9 @@ for stage in "${STAGES[@]}"; do  # all checked before any runs: a typo must not 
   declare -F "stage_$stage" > /dev/null || { echo "unknown stage '$stage' (collect dataset lam vla validate eval compare)" >&2; exit 2; }
 done
 for stage in "${STAGES[@]}"; do
+  wait_for_taken
   log "stage $stage"
   "stage_$stage"
 done
+wait_for_taken
 log "finished: ${STAGES[*]}"
