@@ -9,8 +9,8 @@ latency = arrival (wall clock) - the oldest camera stamp in the Observation. The
 (config/fastdds_large_messages.xml) and again with Fast DDS's default transports. Each process is a
 fresh one, because Fast DDS reads its profile file once per process.
 
-Unless ROS_DOMAIN_ID is set, the runs claim a domain id of their own (102..232, an flock per id, as
-the tests do for 1..101) and keep discovery on this machine, so that another graph on the default
+Unless ROS_DOMAIN_ID is set, the runs claim a domain id of their own (ssm_vla_policy.domains, as the
+tests and evaluations do) and keep discovery on this machine, so that another graph on the default
 domain neither disturbs the figures nor receives the frames.
 
 The two helper roles run as `python -m ssm_vla_policy.cli.bench_transport publisher|subscriber`.
@@ -28,6 +28,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from ssm_vla_policy.domains import claim_domain_id
 
 CAMERA_HZ = 30.0
 STATE_HZ = 200.0
@@ -159,40 +161,15 @@ class _Processes:
             log.close()
 
 
-@contextlib.contextmanager
-def _private_domain(env: dict[str, str]):
-    """Set ROS_DOMAIN_ID to an id no other process on this machine holds, unless one is set."""
-    import fcntl
-
-    if env.get("ROS_DOMAIN_ID"):
-        yield env["ROS_DOMAIN_ID"]
-        return
-    lock_dir = Path(tempfile.gettempdir()) / "ssm-vla-ros-domain-locks"
-    lock_dir.mkdir(exist_ok=True)
-    for domain in range(102, 233):
-        handle = open(lock_dir / f"{domain}.lock", "w")  # noqa: SIM115 (held while the run lasts)
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.close()
-            continue
-        try:
-            env["ROS_DOMAIN_ID"] = str(domain)
-            env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-            yield env["ROS_DOMAIN_ID"]
-        finally:
-            handle.close()
-        return
-    raise RuntimeError(f"every ROS domain id 102..232 is held ({lock_dir})")
-
-
 def _run(shm: bool, duration_s: float, log_dir: str) -> dict:
     from ssm_vla_policy.ament import ensure_ament_prefix_path
 
     env = dict(os.environ)
     ensure_ament_prefix_path(env)
-    with _private_domain(env):
-        return _run_in(env, shm, duration_s, log_dir)
+    if not env.get("ROS_DOMAIN_ID"):
+        env["ROS_DOMAIN_ID"] = str(claim_domain_id())  # held until this process ends
+        env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return _run_in(env, shm, duration_s, log_dir)
 
 
 def _run_in(env: dict[str, str], shm: bool, duration_s: float, log_dir: str) -> dict:
