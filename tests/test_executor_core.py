@@ -28,6 +28,8 @@ class Loop:
         self.cycles = 0
         self.now = 0.0
         self.arm = HOME.copy()
+        # The target the driver holds (its joint_ctrl): the last command it passed on. None: a driver without one.
+        self.held: np.ndarray | None = HOME.copy()
         self.commands: list[np.ndarray] = []
         self.results = []
 
@@ -35,11 +37,14 @@ class Loop:
         for _ in range(round(seconds / self.dt)):
             if states:
                 self.core.on_joint_state(self.now, self.arm)
+                if self.held is not None:
+                    self.core.on_driver_target(self.held)
             result = self.core.cycle(self.now)
             self.results.append(result)
             if result.command is not None:
                 if self.applies(self.cycles):
                     self.arm = result.command.copy()
+                    self.held = result.command.copy()
                 self.commands.append(result.command.copy())
             self.cycles += 1
             self.now += self.dt
@@ -381,6 +386,52 @@ def test_a_restart_where_the_arm_still_is_at_its_last_command_keeps_the_gripper_
     loop.arm[6] = commanded[6] + 0.02
     loop.run(0.1)
     np.testing.assert_allclose(loop.commands[-1], commanded, atol=1e-9)
+
+
+def test_a_new_executor_starts_from_the_target_the_driver_holds_and_keeps_a_grip_it_never_commanded():
+    # The executor process was restarted while the gripper held a 2 cm block: the driver still holds "closed".
+    loop = Loop()
+    loop.held = HOME.copy()
+    loop.held[6] = 0.0
+    loop.arm[6] = 0.02
+    loop.run(0.1)
+    assert loop.commands and all(c[6] == 0.0 for c in loop.commands)
+    np.testing.assert_allclose(loop.commands[0][:6], HOME[:6], atol=1e-9)
+    assert loop.core.started_from == "the driver's held target"
+
+
+def test_a_new_executor_without_the_drivers_target_waits_for_it_then_starts_from_the_measured_arm():
+    loop = Loop()
+    loop.held = None
+    loop.arm[6] = 0.02
+    loop.run(0.5)
+    assert loop.commands == []
+    assert loop.results[-1].state == State.WAITING_FOR_STATE and "driver's held target" in loop.results[-1].reason
+    loop.run(0.05)
+    np.testing.assert_allclose(loop.commands[0], loop.arm, atol=1e-9)
+
+
+def test_a_driver_target_away_from_where_the_arm_is_is_not_where_a_new_executor_starts():
+    # 0.3 rad off: something else moved the arm (or the read-back is old); the start is never a drive
+    loop = Loop()
+    loop.held = HOME.copy()
+    loop.held[0] += 0.3
+    loop.held[6] = 0.0
+    loop.arm[6] = 0.02
+    loop.run(0.05)
+    np.testing.assert_allclose(loop.commands[0], loop.arm, atol=1e-9)
+    assert loop.core.started_from == "the measured arm"
+
+
+def test_a_driver_target_with_nan_or_outside_the_arm_is_ignored_with_a_reason():
+    core = ExecutorCore()
+    bad = HOME.copy()
+    bad[2] = np.nan
+    assert "NaN/Inf" in core.on_driver_target(bad)
+    far = HOME.copy()
+    far[0] = 40.0
+    assert "driver target position of joint1" in core.on_driver_target(far)
+    assert core.on_driver_target(HOME[:6]) is not None
 
 
 def test_a_restart_after_the_arm_jumped_holds_where_it_now_is_and_never_drives_it_back():

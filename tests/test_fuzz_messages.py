@@ -88,6 +88,7 @@ def test_a_value_the_message_class_cannot_hold_is_counted_unrepresentable_not_se
 
 def warmed_core() -> ExecutorCore:
     core = ExecutorCore()
+    core.on_driver_target(HOME)
     for i in range(20):
         t = 99.9 + i * 0.005
         core.on_joint_state(t, HOME, t)

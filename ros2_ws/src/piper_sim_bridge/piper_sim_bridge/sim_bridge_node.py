@@ -193,6 +193,7 @@ class SimBridgeNode(Node):
         self._sent: list = []  # (publisher, message) of the current tick, for lock-step re-sends
         self._tick_state: JointState | None = None  # the current tick's joint state, before any injected fault
         self._frame_sent: list = []  # the camera messages of the newest tick with frames
+        self._tick_ctrl: list = []  # the current tick's joint_ctrl (publisher, message)
         self._frame_is_current = False  # ... which is the current tick
 
         self._clock_pub = self.create_publisher(Clock, "/clock", qos.STATUS)
@@ -506,7 +507,8 @@ class SimBridgeNode(Node):
             with self._lock:
                 # With a policy latency the awaited frame is an earlier tick's: send its images again too.
                 extra = self._frame_sent if stream == "action_chunk" and not self._frame_is_current else []
-                for publisher, message in [*extra, *self._tick_messages()]:
+                # and the held target: a new executor waits for it before its first command
+                for publisher, message in [*extra, *self._tick_messages(), *self._tick_ctrl]:
                     publisher.publish(message)
             if time.monotonic() - warned >= self._wait_warn_s:
                 warned = time.monotonic()
@@ -556,7 +558,8 @@ class SimBridgeNode(Node):
         return [clock, *([(self._state_pub, state)] if state is not None else []), *rest]
 
     def _publish_driver_extras(self, t, state: JointState, robot) -> None:
-        """What the driver's loop also publishes; nothing waits for these, so lock-step never re-sends them."""
+        """What the driver's loop also publishes. Lock-step waits for none of them, and re-sends only joint_ctrl
+        (a new executor starts from the target it reads back)."""
         feedback = JointState(name=state.name, position=state.position, velocity=state.velocity, effort=state.effort)
         feedback.header.stamp = t
         target = self._world.target
@@ -566,6 +569,7 @@ class SimBridgeNode(Node):
                                                     self._commanded, self._fault))
         self._feedback_pub.publish(feedback)
         self._joint_ctrl_pub.publish(ctrl)
+        self._tick_ctrl = [(self._joint_ctrl_pub, ctrl)]
         self._arm_status_pub.publish(status)
 
     # -- health ----------------------------------------------------------------------------------

@@ -63,6 +63,7 @@ class ExecutorParameters(WorkspaceParameters):
     ik_reach_position_m: float = mirror(ExecutorConfig, "ik_reach_position_m")
     ik_reach_rotation_rad: float = mirror(ExecutorConfig, "ik_reach_rotation_rad")
     tool_orientation: str = mirror(ExecutorConfig, "tool_orientation")
+    driver_target_wait_s: float = mirror(ExecutorConfig, "driver_target_wait_s")
     cycle_trigger: str = param(
         "joint_state", "What runs a control cycle: 'joint_state' (each driver state, 200 Hz; needed for lock-step "
         "sim) or 'timer' (a 200 Hz control thread on absolute deadlines).", choices=CYCLE_TRIGGERS)
@@ -89,7 +90,8 @@ class ExecutorParameters(WorkspaceParameters):
                               first_k=self.first_k, ensemble_decay=self.ensemble_decay,
                               max_chunk_age_s=self.max_chunk_age_s, ik_reach_position_m=self.ik_reach_position_m,
                               ik_reach_rotation_rad=self.ik_reach_rotation_rad,
-                              tool_orientation=self.tool_orientation, velocity_scale=safety.velocity_scale,
+                              tool_orientation=self.tool_orientation,
+                              driver_target_wait_s=self.driver_target_wait_s, velocity_scale=safety.velocity_scale,
                               safety=safety)
 
 

@@ -50,6 +50,7 @@ def bench_executor_in_process(out: dict) -> None:
 
     core = ExecutorCore(ExecutorConfig(), kinematics=kinematics)
     arm, now, dt = np.array([*HOME_ARM_POSITIONS, 0.03]), 0.0, 0.005
+    core.on_driver_target(arm)  # the driver holds the arm where it is: no start-up wait
     start, next_send, last_chunk, cycles, plans = kinematics.forward(arm[:6])[:3, 3], 0.0, 0.0, [], []
     follower = SquareFollower(0.0, start)  # scores the commands alone: an arm that does exactly what it is told
     while now < SQUARE_DURATION_S:

@@ -89,6 +89,10 @@ class ExecutorConfig:
         "free", "free: follow each row's tool orientation; top_down: keep the tool pointing straight down (each "
         "row's nearest top-down orientation, its heading kept), for a cell whose tasks all grasp from above. "
         "Joint-space chunks are followed as they are.", choices=TOOL_ORIENTATIONS)
+    driver_target_wait_s: float = bounded(
+        0.5, 0.0, 5.0, "A new executor waits this long (s) for the driver's held target (joint_ctrl) before its "
+        "first command, and starts from that target while the arm is at it: a gripper closed on an object then "
+        "keeps its grip. Without it, it starts from the measured arm (0: do not wait).")
     velocity_scale: float = 1.0  # of the firmware/URDF speed limits
     acceleration_scale: float = 1.0
     # Seconds between commands: the driver's 200 Hz, or slower for a driver that cannot take that many.
@@ -152,6 +156,9 @@ class ExecutorCore:
         self._stamps_jumped = False  # states went missing by the driver's own stamps (a reset, a driver stall)
         self._last_sent_s = float("-inf")  # when the last command was made
         self._restarted_s = float("-inf")  # when the executor last started again from the measured arm
+        self._driver_target: np.ndarray | None = None  # what the driver holds (its joint_ctrl), once heard
+        self._first_state_s: float | None = None  # when this executor first heard the arm
+        self.started_from = ""  # where the newest restart began: "the last command", "the driver's held target", ...
         self.firmware = Verdict(Severity.OK, "")  # the newest arm_status verdict
 
     # -- inputs -------------------------------------------------------------------------------
@@ -182,7 +189,22 @@ class ExecutorCore:
             self._stamps_jumped = self._stamps_jumped or by_stamps
             self._drop_chunks()
         self._history.append((now_s, positions))
+        if self._first_state_s is None:
+            self._first_state_s = now_s
         self.safety.state_watchdog.feed(now_s)
+        return None
+
+    def on_driver_target(self, positions: np.ndarray) -> str | None:
+        """The target the driver holds (its joint_ctrl read-back). A new executor starts from it, so that it does
+        not loosen a grip it never commanded: a closed gripper measures its object's width. Returns why it was
+        ignored, or None."""
+        positions = np.asarray(positions, dtype=float)
+        if positions.shape != (7,) or not np.all(np.isfinite(positions)):
+            return f"driver target of shape {positions.shape} with NaN/Inf positions: ignored"
+        implausible = self._implausible(positions)
+        if implausible:
+            return implausible.replace("joint state", "driver target")
+        self._driver_target = positions
         return None
 
     def _implausible(self, positions: np.ndarray) -> str | None:
@@ -268,6 +290,9 @@ class ExecutorCore:
         measured = self.measured()
         if measured is None:
             return CycleResult(State.WAITING_FOR_STATE, None, reason="no joint state received yet")
+        if not self._sent and self._driver_target is None and \
+                now_s - self._first_state_s < self.config.driver_target_wait_s - 1e-9:
+            return CycleResult(State.WAITING_FOR_STATE, None, reason="waiting for the driver's held target")
         stale = self.safety.state_watchdog.check(now_s)
         if stale is not None:
             self._count([stale])
@@ -302,7 +327,10 @@ class ExecutorCore:
                 # After a jump in the driver's stamps (a reset, a stall) the arm may have been moved meanwhile,
                 # gripper included: start at the measurement. Resuming at the last command there would also make
                 # a lock-step run depend on whether this executor had sent one before the reset.
-                start = self._within_limits(measured) if stamps_jumped else self._resume_point(measured)
+                if stamps_jumped:
+                    start, self.started_from = self._within_limits(measured), "the measured arm"
+                else:
+                    start = self._resume_point(measured)
                 self.trajectory.reset(start)
                 self._sent.clear()
                 self._sent.extend([start.copy(), start.copy()])
@@ -369,10 +397,14 @@ class ExecutorCore:
         return out
 
     def _at_last_command(self, measured: np.ndarray, with_gripper: bool = False) -> bool:
-        last = self._sent[-1] if self._sent else None
+        last = self._last_command()
         if last is None or float(np.max(np.abs(measured[:6] - last[:6]))) > RESUME_AT_COMMAND_WITHIN_RAD:
             return False
         return not with_gripper or abs(measured[6] - last[6]) <= GRIPPER_MOVED_M
+
+    def _last_command(self) -> np.ndarray | None:
+        """This executor's last command; before its first, the target the driver holds (if it said)."""
+        return self._sent[-1] if self._sent else self._driver_target
 
     def _resume_point(self, measured: np.ndarray) -> np.ndarray:
         """Where a restart holds, at rest: the last command while the arm is still there, so the stream does not
@@ -380,7 +412,9 @@ class ExecutorCore:
         that would let go); else the measured arm: something else moved it, and the hold is where it now is,
         never a drive back."""
         if self._at_last_command(measured):
-            return self._within_limits(self._sent[-1])
+            self.started_from = "the last command" if self._sent else "the driver's held target"
+            return self._within_limits(self._last_command())
+        self.started_from = "the measured arm"
         return self._within_limits(measured)
 
     def _follow(self, now_s: float) -> None:

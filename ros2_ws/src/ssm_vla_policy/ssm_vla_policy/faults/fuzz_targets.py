@@ -62,6 +62,7 @@ class _Executor:
         from ssm_vla_policy.execution.executor_core import ExecutorCore
 
         self.core = ExecutorCore()
+        self.core.on_driver_target(HOME)  # what the driver holds: the core starts at once
         for i in range(20):
             t = STAMP_S - 0.1 + i * 0.005
             self.core.on_joint_state(t, HOME, t)

@@ -139,7 +139,8 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("chunk_future", "chunk_future", "Chunks stamped 1 s in the future are refused; the task is done.",
              Expect(rejected_chunks=5, episode_succeeds=True), params={"offset_s": 1.0}),
     Scenario("executor_restarted", "restart_executor", "The executor SIGKILLed and started again mid-episode: "
-             "the new one starts holding at the measured arm (no old chunk replayed) and moves again on new chunks.",
+             "the new one starts holding at the driver's held target (the measured arm, if the arm is elsewhere; no old "
+             "chunk replayed) and moves again on new chunks.",
              # a new executor process takes ~4 s on 2 cores to import, load the robot model and hear the driver
              Expect(moves_again_within_s=10.0, restarted_node="executor"), duration_s=0.0, target="executor"),
     Scenario("recorder_killed", "kill_recorder", "The recorder SIGKILLed mid-episode: its bag reads back up to its "

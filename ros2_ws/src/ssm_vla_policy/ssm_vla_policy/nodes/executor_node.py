@@ -1,8 +1,8 @@
 """executor: action chunks in, a safe 200 Hz joint command stream to the Piper driver out.
 
 All logic lives in ssm_vla_policy.execution (ROS-free, tested without a graph); this node wires it:
-joint_states_single, arm_status (the firmware's status, when the driver publishes it) and action_chunk
-in; joint_ctrl_single (the real driver's command topic; remap it to /joint_states for AgileX's stock
+joint_states_single, arm_status (the firmware's status, when the driver publishes it), joint_ctrl (the
+targets the driver holds: where a new executor starts) and action_chunk in; joint_ctrl_single (the real driver's command topic; remap it to /joint_states for AgileX's stock
 launch), enable_flag, planned_trajectory and /diagnostics out; estop, release_estop and go_home services.
 """
 
@@ -70,6 +70,7 @@ class ExecutorNode(Node):
         self.create_subscription(JointState, DRIVER.joint_states, self._on_state, qos.DRIVER_FEEDBACK)
         self.create_subscription(ActionChunk, STACK.action_chunk, self._on_chunk, qos.COMMANDS)
         self.create_subscription(PiperStatusMsg, DRIVER.arm_status, self._on_arm_status, qos.DRIVER_FEEDBACK)
+        self.create_subscription(JointState, DRIVER.joint_ctrl, self._on_driver_target, qos.DRIVER_FEEDBACK)
         self._arm_status: ArmStatus | None = None
         self._arm_status_at: float | None = None  # monotonic time of the newest arm_status
         self.create_service(Trigger, STACK.estop_service, self._on_estop)
@@ -148,6 +149,17 @@ class ExecutorNode(Node):
         if self._trigger == "joint_state":
             self._cycle(now, msg.header.stamp)
 
+    def _on_driver_target(self, msg: JointState) -> None:
+        try:
+            positions = joint_positions(msg, DRIVER_JOINT_NAMES)
+        except JointStateError as exc:
+            self.get_logger().error(f"{DRIVER.joint_ctrl}: {exc}: ignored", throttle_duration_sec=5.0)
+            return
+        with self._core_lock:
+            ignored = self._core.on_driver_target(positions)
+        if ignored:
+            self.get_logger().error(f"{DRIVER.joint_ctrl}: {ignored}", throttle_duration_sec=5.0)
+
     def _on_arm_status(self, msg: PiperStatusMsg) -> None:
         status = ArmStatus(
             ctrl_mode=msg.ctrl_mode, arm_status=msg.arm_status, mode_feedback=msg.mode_feedback,
@@ -222,6 +234,8 @@ class ExecutorNode(Node):
         self._log_transition(result)
         if result.command is None:
             return
+        if self._last_command is None:
+            self.get_logger().info(f"first command: starting from {self._core.started_from}")
         names, position, velocity = joint_command_fields(result.command)
         command = JointState(name=names, position=position, velocity=velocity)
         command.header.stamp = stamp  # lock-step sims wait for a command stamped with their tick
