@@ -53,6 +53,25 @@ def test_node_joins_the_graph_and_exits_zero_on_sigint(package, executable, proc
     assert "Traceback" not in err
 
 
+def test_a_node_spun_by_the_single_threaded_executor_also_exits_zero_on_sigint(processes, ros_node):
+    # SSM_VLA_EXECUTOR=single: rclpy's SingleThreadedExecutor instead of the EventsExecutor (node_runtime.run_node)
+    name = "robot_state_single_threaded"
+    proc = processes.start([ros2_run_path("ssm_vla_policy", "robot_state"), "--ros-args", "-r", f"__node:={name}"],
+                           env={**os.environ, "SSM_VLA_EXECUTOR": "single"})
+    assert wait_for_node(ros_node, name, timeout_s=30), f"{name} never appeared: {proc.poll()}"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=15)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+
+
+def test_an_unknown_executor_kind_is_one_line_and_exit_2():
+    done = subprocess.run([ros2_run_path("ssm_vla_policy", "robot_state")], capture_output=True, text=True,
+                          timeout=60, env={**os.environ, "SSM_VLA_EXECUTOR": "multi"})
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip() == "robot_state: error: SSM_VLA_EXECUTOR='multi': must be one of events, single"
+
+
 def test_ssm_vla_cli_is_on_the_venv_path():
     done = subprocess.run([VENV_BIN / "ssm-vla", "--help"], capture_output=True, text=True, timeout=60)
     assert done.returncode == 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import math
+import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
@@ -15,12 +16,19 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 
 from ssm_vla.config import ConfigError, parameters_of
 from ssm_vla.interface import STACK
 from ssm_vla_ros import qos
+
+# Which rclpy executor a node spins: "events" (rclpy.experimental's EventsExecutor: callbacks dispatched from C++,
+# no wait set rebuilt per wake; 40 % less CPU for the lock-step eval graph, docs/BENCHMARKS.md) or "single"
+# (rclpy's SingleThreadedExecutor).
+EXECUTOR_ENV = "SSM_VLA_EXECUTOR"
+EXECUTORS = ("events", "single")
 
 # What a publish raises once SIGINT/SIGTERM has shut the context down. rclpy exports it nowhere public; this is
 # the name rclpy itself uses (not the private extension module).
@@ -177,17 +185,28 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
         epilog="ROS arguments go after --ros-args, e.g. --ros-args -p name:=value -r topic:=other_topic",
     )
     parser.parse_args(non_ros[1:])
+    kind = os.environ.get(EXECUTOR_ENV) or EXECUTORS[0]
+    if kind not in EXECUTORS:
+        print(f"{parser.prog}: error: {EXECUTOR_ENV}={kind!r}: must be one of {', '.join(EXECUTORS)}", file=sys.stderr)
+        return 2
+    events = kind == "events"
 
     rclpy.init(args=args)
     node = None
     # Made before the node: once the node is on the graph, a SIGINT (a test's, a launch file's) must not land in the
     # executor's constructor, which leaves a half-made executor whose __del__ prints a traceback.
-    executor = SingleThreadedExecutor()
+    executor = EventsExecutor() if events else SingleThreadedExecutor()
     try:
         with until_shutdown():
             node = node_factory()
             executor.add_node(node)
-            executor.spin()
+            if events:
+                # EventsExecutor.spin() does not end on SIGINT in rclpy 7.1 (it spins at 100 % CPU); spin_once
+                # raises ExternalShutdownException once the signal has shut the context down.
+                while rclpy.ok():
+                    executor.spin_once(timeout_sec=0.1)
+            else:
+                executor.spin()
     except NodeConfigError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
