@@ -133,7 +133,10 @@ class ExecutorNode(Node):
             last = self._last_command
             if last is not None and (last.header.stamp.sec, last.header.stamp.nanosec) == stamp:
                 self._command_pub.publish(last)
-            return
+            if self._last is None or self._last.state != State.WAITING_FOR_STATE:
+                return
+            # This tick's first send found the executor waiting for the driver's held target; the target may have
+            # come since (the sim re-sends it with the tick), and nothing was stepped: cycle on this tick again.
         self._last_state_stamp = stamp
         with self._core_lock:
             ignored = self._core.on_joint_state(now, positions, measured_at)
