@@ -309,6 +309,7 @@ def test_a_graph_that_stops_answering_fails_the_subtask_as_stalled_and_the_next_
 
     def drop_joint_states_until_stalled(node, spin) -> None:
         setter = node.create_client(SetParameters, "/piper_sim_bridge/set_parameters")
+        assert setter.wait_for_service(timeout_sec=20.0)  # a request sent before the match is lost
         for value in ("drop", ""):
             future = setter.call_async(SetParameters.Request(
                 parameters=[Parameter("fault_joint_states", value=value).to_parameter_msg()]))
@@ -334,7 +335,9 @@ def test_an_estop_latched_in_one_chain_ends_it_is_released_and_the_next_chain_ru
     from std_srvs.srv import Trigger
 
     def latch_the_estop(node, spin) -> None:
-        future = node.create_client(Trigger, STACK.estop_service).call_async(Trigger.Request())
+        client = node.create_client(Trigger, STACK.estop_service)
+        assert client.wait_for_service(timeout_sec=20.0)  # a request sent before the match is lost
+        future = client.call_async(Trigger.Request())
         spin(future)
         assert future.result().success
 
