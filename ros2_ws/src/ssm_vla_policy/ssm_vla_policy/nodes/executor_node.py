@@ -2,8 +2,9 @@
 
 All logic lives in ssm_vla_policy.execution (ROS-free, tested without a graph); this node wires it:
 joint_states_single, arm_status (the firmware's status, when the driver publishes it), joint_ctrl (the
-targets the driver holds: where a new executor starts) and action_chunk in; joint_ctrl_single (the real driver's command topic; remap it to /joint_states for AgileX's stock
-launch), enable_flag, planned_trajectory and /diagnostics out; estop, release_estop and go_home services.
+targets the driver holds: where a new executor starts) and action_chunk in; joint_ctrl_single (the real
+driver's command topic; remap it to /joint_states for AgileX's stock launch), enable_flag,
+planned_trajectory and /diagnostics out; estop, release_estop and go_home services.
 """
 
 from __future__ import annotations
@@ -153,6 +154,8 @@ class ExecutorNode(Node):
             self._cycle(now, msg.header.stamp)
 
     def _on_driver_target(self, msg: JointState) -> None:
+        if self._last_command is not None:  # only a start uses it: from the first command on, its own are used
+            return
         try:
             positions = joint_positions(msg, DRIVER_JOINT_NAMES)
         except JointStateError as exc:
