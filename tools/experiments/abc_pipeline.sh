@@ -163,7 +163,7 @@ stage_compare() {
                  --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth")
   if [[ $DRY_RUN == 1 ]]; then echo "${command[*]}"; return; fi
   exec {LOCK_FD}> "$EVALS/compare-A-single.md.lock"
-  flock -n "$LOCK_FD" || { log "another copy writes the comparison"; return; }
+  flock -n "$LOCK_FD" || { exec {LOCK_FD}>&-; log "another copy writes the comparison"; return; }
   "${command[@]}" | tee "$EVALS/compare-A-single.md"
   exec {LOCK_FD}>&-
   log "wrote $EVALS/compare-A-single.md and $EVALS/compare-A-single.png"

@@ -193,7 +193,6 @@ class SimBridgeNode(Node):
         self._sent: list = []  # (publisher, message) of the current tick, for lock-step re-sends
         self._tick_state: JointState | None = None  # the current tick's joint state, before any injected fault
         self._frame_sent: list = []  # the camera messages of the newest tick with frames
-        self._tick_ctrl: list = []  # the current tick's joint_ctrl (publisher, message)
         self._frame_is_current = False  # ... which is the current tick
 
         self._clock_pub = self.create_publisher(Clock, "/clock", qos.STATUS)
@@ -507,8 +506,7 @@ class SimBridgeNode(Node):
             with self._lock:
                 # With a policy latency the awaited frame is an earlier tick's: send its images again too.
                 extra = self._frame_sent if stream == "action_chunk" and not self._frame_is_current else []
-                # and the held target: a new executor waits for it before its first command
-                for publisher, message in [*extra, *self._tick_messages(), *self._tick_ctrl]:
+                for publisher, message in [*extra, *self._tick_messages()]:
                     publisher.publish(message)
             if time.monotonic() - warned >= self._wait_warn_s:
                 warned = time.monotonic()
@@ -524,7 +522,12 @@ class SimBridgeNode(Node):
         flange = pose_message(self._world.link_pose("link6"))
         stamped = PoseStamped(pose=flange)
         stamped.header.stamp, stamped.header.frame_id = t, "base_link"
-        sent = [(self._clock_pub, Clock(clock=t)), (self._pose_pub, flange), (self._pose_stamped_pub, stamped)]
+        target = self._world.target
+        # The held target (joint_ctrl) is re-sent with the tick: a new executor waits for it before its first command.
+        ctrl = JointState(name=names, position=[*map(float, target.arm), float(target.gripper)])
+        ctrl.header.stamp = t
+        sent = [(self._clock_pub, Clock(clock=t)), (self._pose_pub, flange), (self._pose_stamped_pub, stamped),
+                (self._joint_ctrl_pub, ctrl)]
         images = []
         if frame:
             for name, (rgb_pub, depth_pub, rgb_info_pub, depth_info_pub) in self._camera_pubs.items():
@@ -558,18 +561,13 @@ class SimBridgeNode(Node):
         return [clock, *([(self._state_pub, state)] if state is not None else []), *rest]
 
     def _publish_driver_extras(self, t, state: JointState, robot) -> None:
-        """What the driver's loop also publishes. Lock-step waits for none of them, and re-sends only joint_ctrl
-        (a new executor starts from the target it reads back)."""
+        """What the driver's loop also publishes; nothing waits for these, so lock-step never re-sends them."""
         feedback = JointState(name=state.name, position=state.position, velocity=state.velocity, effort=state.effort)
         feedback.header.stamp = t
         target = self._world.target
-        ctrl = JointState(name=state.name, position=[*map(float, target.arm), float(target.gripper)])
-        ctrl.header.stamp = t
         status = PiperStatusMsg(**arm_status_fields(robot, target, self._world.description, self._enabled,
                                                     self._commanded, self._fault))
         self._feedback_pub.publish(feedback)
-        self._joint_ctrl_pub.publish(ctrl)
-        self._tick_ctrl = [(self._joint_ctrl_pub, ctrl)]
         self._arm_status_pub.publish(status)
 
     # -- health ----------------------------------------------------------------------------------
