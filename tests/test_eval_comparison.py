@@ -7,9 +7,11 @@ import json
 import pytest
 from cli_helpers import single_json_object, ssm_vla
 from ssm_vla_policy.eval_comparison import (
+    Claim,
     ComparisonError,
     compare,
     format_p_value,
+    holm_adjusted,
     load_run,
     markdown,
     mcnemar_exact_p,
@@ -159,3 +161,74 @@ def test_ssm_vla_compare_common_scores_the_shared_episodes(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     result = single_json_object(done.stdout)
     assert result["common_episodes_only"] and [r["episodes"] for r in result["runs"]] == [4, 4]
+
+
+SEEDS_16 = range(100000, 100016)  # open_drawer at even seeds, lift_blue_block at odd ones
+
+
+def claim_runs(tmp_path):
+    """`full` solves 8 of 16 episodes that `ablation` fails, all of them drawer episodes, and both solve 100001."""
+    full = load_run(eval_dir(tmp_path, "full", {*range(100000, 100016, 2), 100001}, seeds=SEEDS_16))
+    ablation = load_run(eval_dir(tmp_path, "ablation", {100001}, seeds=SEEDS_16))
+    return full, ablation
+
+
+def test_a_claim_that_the_episodes_bear_out_holds(tmp_path):
+    (claim,) = compare(list(claim_runs(tmp_path)), claims=[Claim.parse("full>ablation")])["claims"]
+    assert (claim["episodes"], claim["better_successes"], claim["worse_successes"]) == (16, 9, 1)
+    assert (claim["only_better_solved"], claim["only_worse_solved"]) == (8, 0)
+    assert claim["mcnemar_p"] == 0.0078 and claim["holm_p"] == 0.0078 and claim["verdict"] == "holds"
+
+
+def test_the_opposite_claim_is_reversed(tmp_path):
+    (claim,) = compare(list(claim_runs(tmp_path)), claims=[Claim.parse("ablation>full")])["claims"]
+    assert claim["verdict"] == "reversed"
+
+
+def test_a_claim_on_tasks_counts_only_their_episodes(tmp_path):
+    claims = [Claim.parse("full>ablation@lift_blue_block"), Claim.parse("full > ablation @ open_drawer")]
+    lift, drawer = compare(list(claim_runs(tmp_path)), claims=claims)["claims"]
+    assert (lift["episodes"], lift["better_successes"], lift["worse_successes"]) == (8, 1, 1)
+    assert lift["verdict"] == "undecided: tie" and lift["mcnemar_p"] == 1.0
+    assert (drawer["episodes"], drawer["only_better_solved"]) == (8, 8) and drawer["tasks"] == ["open_drawer"]
+
+
+def test_a_difference_too_small_for_its_episodes_is_undecided_with_its_direction(tmp_path):
+    full = load_run(eval_dir(tmp_path, "full", {100000, 100001, 100002}))
+    other = load_run(eval_dir(tmp_path, "other", {100000}))
+    same, opposite = compare([full, other], claims=[Claim.parse("full>other"), Claim.parse("other>full")])["claims"]
+    assert same["verdict"] == "undecided: same direction" and opposite["verdict"] == "undecided: opposite direction"
+
+
+def test_holms_correction_scales_the_smallest_p_by_the_claim_count_and_keeps_the_order():
+    assert holm_adjusted([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm_adjusted([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+
+
+def test_a_claim_significant_alone_can_be_undecided_among_many(tmp_path):
+    full, ablation = claim_runs(tmp_path)
+    eight = [Claim.parse("full>ablation@open_drawer")] + [Claim.parse("full>ablation@lift_blue_block")] * 7
+    drawer = compare([full, ablation], claims=eight)["claims"][0]
+    assert drawer["mcnemar_p"] == 0.0078 and drawer["holm_p"] == 0.0625
+    assert drawer["verdict"] == "undecided: same direction"
+
+
+@pytest.mark.parametrize("text, message", [
+    ("full", "write it as BETTER>WORSE"), ("full>", "write it as BETTER>WORSE"), ("a>b>c", "write it as BETTER>WORSE"),
+    ("full>ablation@", "no task after '@'"), ("full>act", "no run is named 'act' (runs: full, ablation)"),
+    ("full>ablation@stack_blocks", "no episode of stack_blocks"),
+])
+def test_a_malformed_claim_is_refused_naming_what_is_wrong(tmp_path, text, message):
+    with pytest.raises(ComparisonError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        compare(list(claim_runs(tmp_path)), claims=[Claim.parse(text)])
+
+
+def test_ssm_vla_compare_prints_the_claims_under_the_table(tmp_path):
+    a = eval_dir(tmp_path, "a", {*range(100000, 100016, 2), 100001}, seeds=SEEDS_16)
+    b = eval_dir(tmp_path, "b", {100001}, seeds=SEEDS_16)
+    done = ssm_vla("compare", str(a), str(b), "--names", "full model,w/o depth", "--claim",
+                   "full model>w/o depth@open_drawer")
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "| full model > w/o depth on open_drawer | 8 | 8 / 0 | 8 / 0 | p = 0.008 | p = 0.008 | holds |" in done.stdout
+    refused = ssm_vla("compare", str(a), str(b), "--claim", "a>c")
+    assert refused.returncode == 2 and "no run is named 'c'" in refused.stderr

@@ -159,8 +159,13 @@ stage_eval() {
 stage_compare() {
   local dirs=()
   for name in "${VLAS[@]}"; do dirs+=("$EVALS/$name-A-single"); done
+  # The paper's ablation ordering as claims, each tested on the paired episodes (Holm-corrected over all seven).
   local command=("$SSM" compare "${dirs[@]}" --figure "$EVALS/compare-A-single.png"
-                 --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth")
+                 --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth"
+                 --claim "SSM-VLA tiny>LAM one frame" --claim "LAM one frame>w/o LAM"
+                 --claim "SSM-VLA tiny>causal attention" --claim "LAM one frame>causal attention"
+                 --claim "w/o LAM>causal attention" --claim "w/o depth>causal attention"
+                 --claim "SSM-VLA tiny>w/o depth@open_drawer,close_drawer,put_block_in_drawer")
   if [[ $DRY_RUN == 1 ]]; then echo "${command[*]}"; return; fi
   exec {LOCK_FD}> "$EVALS/compare-A-single.md.lock"
   flock -n "$LOCK_FD" || { exec {LOCK_FD}>&-; log "another copy writes the comparison"; return; }

@@ -10,6 +10,10 @@ share their episodes, each run is also compared with the first (the reference) e
 McNemar test on the episodes that only one of the two solved. An episode here is a chain's first subtask, which is
 the whole episode with --chain-length 1.
 
+A claim ("A > B", optionally on some tasks) is tested on the same pairs: `compare(runs, claims=[Claim.parse(
+"full>causal")])` gives each claim's discordant counts, its exact McNemar p and that p after Holm's correction over
+all the claims of the call, and a verdict at the 5 % level: holds, reversed, or undecided (with the direction seen).
+
 An unfinished run (its --out directory has the journal, chains.jsonl, but no eval.json yet) compares too, on the
 episodes it has done: `compare(runs, common=True)` scores every run on the episodes all of them attempted, each
 run's figures recomputed from those episodes alone.
@@ -28,6 +32,7 @@ from ssm_vla_policy.resumable import read_jsonl
 # Settings of `ssm-vla eval` that change what an episode is; runs that differ in one do not compare.
 PROTOCOL = ("variant", "chain_length", "timing", "policy_latency_s", "time_limit_s")
 Z_95 = 1.959964  # two-sided 95 % normal quantile
+ALPHA = 0.05  # a claim holds (or is reversed) when its Holm-corrected p is below this
 
 
 class ComparisonError(ValueError):
@@ -113,6 +118,72 @@ def on_episodes(run: EvalRun, episodes: set[Episode]) -> EvalRun:
     return EvalRun(run.name, run.path, {**run.summary, **summary(list(chains.values()), length)}, chains, run.finished)
 
 
+@dataclass(frozen=True)
+class Claim:
+    """`better` solves more episodes than `worse` (on `tasks` alone, when given): run names of one comparison."""
+
+    better: str
+    worse: str
+    tasks: tuple[str, ...] = ()
+
+    @classmethod
+    def parse(cls, text: str) -> Claim:
+        """'A>B' or 'A>B@task,task' (names as the comparison's runs are named)."""
+        pair, at, tasks = text.partition("@")
+        better, sep, worse = (part.strip() for part in pair.partition(">"))
+        if not sep or not better or not worse or ">" in worse:
+            raise ComparisonError(f"claim {text!r}: write it as BETTER>WORSE or BETTER>WORSE@TASK,TASK")
+        task_names = tuple(t.strip() for t in tasks.split(",") if t.strip())
+        if at and not task_names:
+            raise ComparisonError(f"claim {text!r}: no task after '@'")
+        return cls(better, worse, task_names)
+
+    def __str__(self) -> str:
+        return f"{self.better} > {self.worse}" + (f" on {', '.join(self.tasks)}" if self.tasks else "")
+
+
+def holm_adjusted(p_values: list[float]) -> list[float]:
+    """Holm's step-down correction: each p scaled so that every claim judged at ALPHA keeps the chance of any false
+    verdict among them at ALPHA."""
+    order = sorted(range(len(p_values)), key=lambda i: p_values[i])
+    adjusted, running = [0.0] * len(p_values), 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(p_values) - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted
+
+
+def judge_claims(runs: list[EvalRun], claims: list[Claim]) -> list[dict]:
+    """Each claim on the episodes both runs attempted (its tasks' episodes alone, when it names tasks)."""
+    by_name = {run.name: run for run in runs}
+    tasks = {task for run in runs for _, task in run.chains}
+    results = []
+    for claim in claims:
+        for name in (claim.better, claim.worse):
+            if name not in by_name:
+                raise ComparisonError(f"claim {str(claim)!r}: no run is named {name!r} (runs: {', '.join(by_name)})")
+        unknown = [t for t in claim.tasks if t not in tasks]
+        if unknown:
+            raise ComparisonError(f"claim {str(claim)!r}: no episode of {', '.join(unknown)} (tasks: "
+                                  f"{', '.join(sorted(tasks))})")
+        better, worse = by_name[claim.better].first_subtask, by_name[claim.worse].first_subtask
+        episodes = [e for e in better if e in worse and (not claim.tasks or e[1] in claim.tasks)]
+        only_better = sum(better[e] and not worse[e] for e in episodes)
+        only_worse = sum(worse[e] and not better[e] for e in episodes)
+        results.append({"claim": str(claim), "better": claim.better, "worse": claim.worse, "tasks": list(claim.tasks),
+                        "episodes": len(episodes), "better_successes": sum(better[e] for e in episodes),
+                        "worse_successes": sum(worse[e] for e in episodes), "only_better_solved": only_better,
+                        "only_worse_solved": only_worse, "mcnemar_p": mcnemar_exact_p(only_better, only_worse)})
+    for result, p in zip(results, holm_adjusted([r["mcnemar_p"] for r in results])):
+        seen = result["only_better_solved"] - result["only_worse_solved"]
+        if p < ALPHA:
+            verdict = "holds" if seen > 0 else "reversed"
+        else:
+            verdict = "undecided: " + ("same direction" if seen > 0 else "opposite direction" if seen < 0 else "tie")
+        result.update(mcnemar_p=round(result["mcnemar_p"], 4), holm_p=round(p, 4), verdict=verdict)
+    return results
+
+
 def check_comparable(runs: list[EvalRun]) -> None:
     if len(runs) < 2:
         raise ComparisonError("give at least two evaluation runs to compare")
@@ -153,8 +224,9 @@ def mcnemar_exact_p(only_a: int, only_b: int) -> float:
     return min(1.0, 2 * tail)
 
 
-def compare(runs: list[EvalRun], common: bool = False) -> dict:
-    """The table of `runs` (the first is the reference); `common`: on the episodes every one of them attempted."""
+def compare(runs: list[EvalRun], common: bool = False, claims: list[Claim] = ()) -> dict:
+    """The table of `runs` (the first is the reference); `common`: on the episodes every one of them attempted;
+    `claims`: tested on the same episodes (judge_claims)."""
     if common and runs:
         episodes = set.intersection(*(set(r.chains) for r in runs))
         if not episodes:
@@ -185,7 +257,7 @@ def compare(runs: list[EvalRun], common: bool = False) -> dict:
         rows.append(row)
     protocol = {k: reference.summary[k] for k in PROTOCOL}
     return {"protocol": {**protocol, "seed": reference.summary.get("seed"), "episodes": len(reference.first_subtask)},
-            "common_episodes_only": common, "tasks": tasks, "runs": rows}
+            "common_episodes_only": common, "tasks": tasks, "runs": rows, "claims": judge_claims(runs, list(claims))}
 
 
 def markdown(table: dict) -> str:
@@ -212,6 +284,22 @@ def markdown(table: dict) -> str:
         lines.append(f"| against `{ref}`: solved only by this / only by `{ref}`, exact McNemar p | - | " + " | ".join(
             f"{r['against_reference']['only_this_solved']} / {r['against_reference']['only_reference_solved']}, "
             + format_p_value(r['against_reference']['mcnemar_p']) for r in paired) + " |")
+    if table.get("claims"):
+        lines += ["", markdown_claims(table["claims"])]
+    return "\n".join(lines)
+
+
+def markdown_claims(claims: list[dict]) -> str:
+    """One row per claim: its episodes, both runs' successes, the discordant pairs, both p-values and the verdict."""
+    lines = ["| claim | episodes | successes | solved by one only | exact McNemar p | Holm p | verdict |",
+             "|---|---|---|---|---|---|---|"]
+    for c in claims:
+        lines.append(f"| {c['claim']} | {c['episodes']} | {c['better_successes']} / {c['worse_successes']} | "
+                     f"{c['only_better_solved']} / {c['only_worse_solved']} | {format_p_value(c['mcnemar_p'])} | "
+                     f"{format_p_value(c['holm_p'])} | {c['verdict']} |")
+    lines += ["", "In each claim, successes and solved-by-one-only are the run named first / the run named second. "
+                  f"Holm's correction is over the {len(claims)} claim(s) of this table; a verdict is at the "
+                  f"{ALPHA:.0%} level after it."]
     return "\n".join(lines)
 
 

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ssm_vla.cli.output import CliError, CommandResult
-from ssm_vla_policy.eval_comparison import ComparisonError, compare, load_run, markdown, write_bars
+from ssm_vla_policy.eval_comparison import Claim, ComparisonError, compare, load_run, markdown, write_bars
 
 
 def _handler(args: argparse.Namespace) -> CommandResult:
@@ -14,7 +14,9 @@ def _handler(args: argparse.Namespace) -> CommandResult:
     if len(names) != len(args.runs):
         raise CliError(f"--names gives {len(names)} names for {len(args.runs)} runs", exit_code=2)
     try:
-        table = compare([load_run(path, name) for path, name in zip(args.runs, names)], common=args.common)
+        claims = [Claim.parse(text) for text in args.claim]
+        table = compare([load_run(path, name) for path, name in zip(args.runs, names)], common=args.common,
+                        claims=claims)
     except ComparisonError as exc:
         raise CliError(str(exc), exit_code=2) from None
     table["markdown"] = text = markdown(table)
@@ -38,5 +40,10 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
                         help="compare on the episodes every run attempted, each run's figures recomputed from those "
                              "alone (for a run stopped early: a directory with only chains.jsonl is read as far as it "
                              "got)")
+    parser.add_argument("--claim", action="append", default=[], metavar="BETTER>WORSE[@TASK,...]",
+                        help="test that run BETTER solves more of the shared episodes than run WORSE (of those tasks' "
+                             "episodes alone, after '@'); names as --names gives them. Repeatable: each claim gets "
+                             "its exact McNemar p, Holm-corrected over all the claims, and a verdict at the 5 %% "
+                             "level (holds, reversed, undecided)")
     parser.add_argument("--figure", metavar="FILE.png", help="also draw the per-task rates with their intervals")
     parser.set_defaults(handler=_handler)
