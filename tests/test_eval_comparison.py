@@ -232,3 +232,21 @@ def test_ssm_vla_compare_prints_the_claims_under_the_table(tmp_path):
     assert "| full model > w/o depth on open_drawer | 8 | 8 / 0 | 8 / 0 | p = 0.008 | p = 0.008 | holds |" in done.stdout
     refused = ssm_vla("compare", str(a), str(b), "--claim", "a>c")
     assert refused.returncode == 2 and "no run is named 'c'" in refused.stderr
+
+
+def test_the_node_figures_of_each_run_are_shown_and_a_journal_without_them_gets_dashes(tmp_path):
+    full = eval_dir(tmp_path, "full", {100000})
+    summary = json.loads((full / "eval.json").read_text())
+    summary.update(latency_p50_ms=112.5, latency_p99_ms=480.0, late_chunk_holds=0, executor_holds=17)
+    (full / "eval.json").write_text(json.dumps(summary))
+    table = compare([load_run(full), load_run(journal_dir(tmp_path, "running", set()))], common=True)
+    assert table["runs"][0]["node"] == {"latency_p50_ms": 112.5, "latency_p99_ms": 480.0, "late_chunk_holds": 0,
+                                        "executor_holds": 17}
+    text = markdown(table)
+    assert "| policy latency p50 / p99 (ms) | 112.5 / 480 | - / - |" in text
+    assert "| executor holds: for a late chunk / all | 0 / 17 | - / - |" in text
+
+
+def test_runs_without_node_figures_get_no_node_rows(tmp_path):
+    table = compare([load_run(eval_dir(tmp_path, "a", {100000})), load_run(eval_dir(tmp_path, "b", set()))])
+    assert "policy latency" not in markdown(table)

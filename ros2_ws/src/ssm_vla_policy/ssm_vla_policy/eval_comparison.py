@@ -32,6 +32,8 @@ from ssm_vla_policy.resumable import read_jsonl
 # Settings of `ssm-vla eval` that change what an episode is; runs that differ in one do not compare.
 PROTOCOL = ("variant", "chain_length", "timing", "policy_latency_s", "time_limit_s")
 Z_95 = 1.959964  # two-sided 95 % normal quantile
+# The policy node and executor under the run (eval.json); a run read from its journal has none of them.
+NODE_FIGURES = ("latency_p50_ms", "latency_p99_ms", "late_chunk_holds", "executor_holds")
 ALPHA = 0.05  # a claim holds (or is reversed) when its Holm-corrected p is below this
 
 
@@ -247,7 +249,8 @@ def compare(runs: list[EvalRun], common: bool = False, claims: list[Claim] = ())
                "ci95": [round(lo, 4), round(hi, 4)], "avg_len": run.summary["avg_len"],
                "success_after": run.summary.get("success_after", []),
                "per_task": {t: {k: run.summary["per_task"].get(t, {}).get(k, 0) for k in ("successes", "episodes")}
-                            for t in tasks}}
+                            for t in tasks},
+               "node": {k: run.summary.get(k) for k in NODE_FIGURES}}
         if run is not reference:
             only_this = sum(outcomes[e] and not reference_solved[e] for e in outcomes)
             only_ref = sum(reference_solved[e] and not outcomes[e] for e in outcomes)
@@ -278,6 +281,11 @@ def markdown(table: dict) -> str:
         for r in runs) + " |")
     if table["protocol"]["chain_length"] > 1:
         lines.append("| average length | " + " | ".join(f"{r['avg_len']:.2f}" for r in runs) + " |")
+    if any(v is not None for r in runs for v in r["node"].values()):
+        lines.append("| policy latency p50 / p99 (ms) | " + " | ".join(
+            _node_cell(r, "latency_p50_ms", "latency_p99_ms") for r in runs) + " |")
+        lines.append("| executor holds: for a late chunk / all | " + " | ".join(
+            _node_cell(r, "late_chunk_holds", "executor_holds") for r in runs) + " |")
     paired = [r for r in runs if "against_reference" in r]
     if paired:
         ref = runs[0]["name"]
@@ -287,6 +295,10 @@ def markdown(table: dict) -> str:
     if table.get("claims"):
         lines += ["", markdown_claims(table["claims"])]
     return "\n".join(lines)
+
+
+def _node_cell(row: dict, *keys: str) -> str:
+    return " / ".join("-" if row["node"].get(k) is None else f"{row['node'][k]:g}" for k in keys)
 
 
 def markdown_claims(claims: list[dict]) -> str:
