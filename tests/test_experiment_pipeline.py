@@ -36,9 +36,10 @@ def test_a_dry_run_plans_every_stage_and_writes_nothing(tmp_path):
     assert kinds.count(("collect", "--all")) == 3
     assert kinds.count(("dataset", "build")) == 1
     assert kinds.count(("train", "lam")) == 2
-    assert kinds.count(("train", "vla")) == 6
-    assert kinds.count(("vla", "validate")) == 6
-    assert sum(k[0] == "eval" for k in kinds) == 6
+    assert kinds.count(("train", "vla")) == 7  # the six of the comparison, and the candidate
+    assert kinds.count(("vla", "validate")) == 7
+    assert sum(k[0] == "eval" for k in kinds) == 8  # six on A, two on B at tuning seeds
+    assert sum(k[0] == "compare" for k in kinds) == 2
     assert not (tmp_path / "root").exists()
 
 
@@ -59,9 +60,28 @@ def test_the_trainings_use_the_library_s_presets_and_ablations():
                "--ablation" in c)
 
 
+def test_the_candidate_is_chosen_on_b_at_tuning_seeds_against_the_shipped_model_on_the_same_episodes():
+    commands = dry_run(Path("/nonexistent/root"), "candidates")
+    evals = [c for c in commands if subcommand(c)[0] == "eval"]
+    assert {option(c, "--variant") for c in evals} == {"B"}
+    assert len({option(c, "--seed") for c in evals}) == 1 and int(option(evals[0], "--seed")) >= 300000
+    assert [Path(option(c, "--checkpoint")).name for c in evals] == ["vla-tiny", "vla-tiny-q10x"]
+    (compare,) = [c for c in commands if subcommand(c)[0] == "compare"]
+    assert option(compare, "--claim") == "vla-tiny-q10x>vla-tiny"
+
+
+def test_the_paper_s_ordering_is_stated_as_claims_over_the_six_runs():
+    (compare,) = dry_run(Path("/nonexistent/root"), "compare")
+    names = option(compare, "--names").split(",")
+    claims = [compare[i + 1] for i, w in enumerate(compare) if w == "--claim"]
+    assert len(names) == 6 and len(claims) == 7
+    assert all(side in names for claim in claims for side in claim.split("@")[0].split(">"))
+
+
 def test_the_evaluations_cover_every_task_of_the_suite():
-    commands = dry_run(Path("/nonexistent/root"), "eval")
-    assert {option(c, "--tasks") for c in commands} == {",".join(sorted(load_suite().tasks))}
+    commands = dry_run(Path("/nonexistent/root"), "eval", "candidates")
+    assert {option(c, "--tasks") for c in commands if subcommand(c)[0] == "eval"} == {
+        ",".join(sorted(load_suite().tasks))}
 
 
 def test_a_step_whose_result_is_on_disk_is_skipped(tmp_path):

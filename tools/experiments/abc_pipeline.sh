@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The learning results of docs/BENCHMARKS.md and docs/EVALUATION.md, end to end: scripted demonstrations of
 # variants A-C -> dataset -> F-LAMs -> SSM-VLA, its four ablations and the ACT baseline -> offline validation ->
-# closed-loop single tasks on A -> one comparison table.
+# closed-loop single tasks on A -> one comparison table; then a candidate to ship, trained the same way and chosen
+# against vla-tiny on B at tuning seeds.
 #
 #   tools/experiments/abc_pipeline.sh [--root DIR] [--dry-run] [STAGE ...]   (default root: ./experiments; all stages)
-#   stages: collect dataset lam vla validate eval compare
+#   stages: collect dataset lam vla validate eval compare candidates
 #   --dry-run prints each step's command (and whether it is done) without running it.
 #
 # Every stage is resumable and skips what is done: run the same command again after an interruption (a killed
@@ -32,7 +33,7 @@ while [[ $# -gt 0 ]]; do
   esac
 done
 STAGES=("$@")
-[[ ${#STAGES[@]} -eq 0 ]] && STAGES=(collect dataset lam vla validate eval compare)
+[[ ${#STAGES[@]} -eq 0 ]] && STAGES=(collect dataset lam vla validate eval compare candidates)
 
 REPO=$(cd "$(dirname "$0")/../.." && pwd)
 SSM=${SSM_VLA:-$REPO/.venv/bin/ssm-vla}
@@ -45,7 +46,7 @@ THREADS=${THREADS:-1}
 EVAL_WORKERS=${EVAL_WORKERS:-2}
 # Every task of the suite (its YAML is the one list of them), sorted as the evaluations before this script ran them.
 TASKS=$("$REPO/.venv/bin/python" -c "from ssm_vla.tasks.suite import load_suite; print(','.join(sorted(load_suite().tasks)))")
-[[ $DRY_RUN == 1 ]] || mkdir -p "$DATA" "$RUNS" "$EVALS"
+[[ $DRY_RUN == 1 ]] || mkdir -p "$DATA" "$RUNS" "$EVALS" "$EVALS/tune"
 
 log() { echo "$(date -u +%FT%TZ) $*"; }
 
@@ -73,7 +74,7 @@ claim() {
 # run_step NAME.json COMMAND...: run COMMAND of a claimed step; its --json object goes to NAME.json.
 run_step() {
   local done=$1; shift
-  if [[ $DRY_RUN == 1 ]]; then echo "$*"; return; fi
+  if [[ $DRY_RUN == 1 ]]; then printf "%q " "$@"; echo; return; fi  # quoted: a line to paste
   log "run: $*"
   "$@" > "$done.part"
   mv "$done.part" "$done"
@@ -166,16 +167,46 @@ stage_compare() {
                  --claim "SSM-VLA tiny>causal attention" --claim "LAM one frame>causal attention"
                  --claim "w/o LAM>causal attention" --claim "w/o depth>causal attention"
                  --claim "SSM-VLA tiny>w/o depth@open_drawer,close_drawer,put_block_in_drawer")
-  if [[ $DRY_RUN == 1 ]]; then echo "${command[*]}"; return; fi
-  exec {LOCK_FD}> "$EVALS/compare-A-single.md.lock"
-  flock -n "$LOCK_FD" || { exec {LOCK_FD}>&-; log "another copy writes the comparison"; return; }
-  "${command[@]}" | tee "$EVALS/compare-A-single.md"
+  write_comparison "$EVALS/compare-A-single.md" "${command[@]}"
+}
+
+# write_comparison OUT.md COMMAND...: run an `ssm-vla compare` into OUT.md (and stdout), one copy only.
+write_comparison() {
+  local out=$1; shift
+  if [[ $DRY_RUN == 1 ]]; then printf "%q " "$@"; echo; return; fi  # quoted: a line to paste
+  exec {LOCK_FD}> "$out.lock"
+  flock -n "$LOCK_FD" || { exec {LOCK_FD}>&-; log "another copy writes $out"; return; }
+  "$@" | tee "$out"
   exec {LOCK_FD}>&-
-  log "wrote $EVALS/compare-A-single.md and $EVALS/compare-A-single.png"
+  log "wrote $out"
+}
+
+# A candidate to replace vla-tiny as the policy to ship, chosen on A-C alone: trained the same way, scored on the
+# validation windows and closed loop on B at tuning seeds (301000..301099, 10 episodes per task), against vla-tiny on
+# the same episodes. The choice is a person's, from evals/tune/compare-candidates-B.md; nothing here reads A or D.
+TUNE_SEED=301000
+CANDIDATES=(vla-tiny vla-tiny-q10x)
+stage_candidates() {
+  train vla vla-tiny-q10x --config tiny --lam "$RUNS/lam-tiny" --set vla.action.queries=10 \
+    --set vla.action.head_condition=adaln+cross --set train.val_every=200
+  wait_for_taken
+  step "$RUNS/vla-tiny-q10x.validate.json" nice -n 10 "$SSM" vla validate --ckpt "$RUNS/vla-tiny-q10x" --data "$DS" \
+    --json
+  local name dirs=()
+  for name in "${CANDIDATES[@]}"; do
+    step "$EVALS/tune/$name-B-single.json" nice -n 10 "$SSM" eval --checkpoint "$RUNS/$name" --variant B \
+      --chain-length 1 --chains 10 --tasks "$TASKS" --seed "$TUNE_SEED" --workers "$EVAL_WORKERS" \
+      --out "$EVALS/tune/$name-B-single" --json
+    dirs+=("$EVALS/tune/$name-B-single")
+  done
+  wait_for_taken
+  local command=("$SSM" compare "${dirs[@]}" --figure "$EVALS/tune/compare-candidates-B.png"
+                 --names "vla-tiny,vla-tiny-q10x" --claim "vla-tiny-q10x>vla-tiny")
+  write_comparison "$EVALS/tune/compare-candidates-B.md" "${command[@]}"
 }
 
 for stage in "${STAGES[@]}"; do  # all checked before any runs: a typo must not wait hours to be found
-  declare -F "stage_$stage" > /dev/null || { echo "unknown stage '$stage' (collect dataset lam vla validate eval compare)" >&2; exit 2; }
+  declare -F "stage_$stage" > /dev/null || { echo "unknown stage '$stage' (collect dataset lam vla validate eval compare candidates)" >&2; exit 2; }
 done
 for stage in "${STAGES[@]}"; do
   wait_for_taken
