@@ -182,20 +182,26 @@ def test_an_episode_of_the_model_policy_repeats_exactly_on_a_busier_machine(tmp_
     import subprocess
     import sys
 
+    from ssm_vla_policy.eval_trace import compare_trace_dirs
+
     args = ["eval", "--variant", "A", "--tasks", "put_ball_in_box", "--chain-length", "1", "--chains", "1",
             "--seed", "100000", "--time-limit", "12", "--json"]
-    quiet = ssm_vla(*args, "--out", str(tmp_path / "quiet"), timeout=600)
+    quiet = ssm_vla(*args, "--out", str(tmp_path / "quiet"), "--trace", str(tmp_path / "trace-quiet"), timeout=600)
     assert quiet.returncode == 0, quiet.stderr[-2000:]
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        busy = ssm_vla(*args, "--out", str(tmp_path / "busy"), timeout=600)
+        busy = ssm_vla(*args, "--out", str(tmp_path / "busy"), "--trace", str(tmp_path / "trace-busy"), timeout=600)
     finally:
         hog.kill()
         hog.wait()
     assert busy.returncode == 0, busy.stderr[-2000:]
     subtasks = [single_json_object(r.stdout)["chain_results"][0]["subtasks"] for r in (quiet, busy)]
-    print(subtasks[0])
-    assert subtasks[0] == subtasks[1]
+    kinds = {line.split('"kind": "')[1].split('"')[0]
+             for line in (tmp_path / "trace-quiet" / "seed_100000.jsonl").read_text().splitlines()}
+    assert kinds == {"observation", "chunk"}
+    divergence = compare_trace_dirs(tmp_path / "trace-quiet", tmp_path / "trace-busy")
+    assert subtasks[0] == subtasks[1], divergence
+    assert divergence == {"seed_100000.jsonl": None}  # every observation and chunk the same, not only the outcome
 
 
 def _processes_naming(text: str) -> list[int]:

@@ -28,6 +28,7 @@ from ssm_vla_msgs.msg import ActionChunk, LatentPlan, Observation, PolicyStatus
 from ssm_vla_ros import qos
 from ssm_vla_policy.eval_report import RolloutFrame
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult
+from ssm_vla_policy.eval_trace import TraceWriter, chunk_parts, observation_parts
 from ssm_vla_policy.graph_operator import GraphOperator, OperatorError
 from ssm_vla_policy.inference.observations import rgb_array, stamp_ns
 
@@ -110,15 +111,17 @@ def merge_figures(parts: Sequence[RunFigures]) -> RunFigures:
 
 class Evaluator(GraphOperator):
     def __init__(self, limits: EvalLimits | None = None, stop: threading.Event | None = None, policy: bool = True,
-                 capture: bool = False, domain_id: int | None = None):
+                 capture: bool = False, domain_id: int | None = None, trace_dir: Path | None = None):
         self.limits = limits or EvalLimits()
         super().__init__("ssm_vla_eval", self.limits.service_timeout_s, stop, domain_id)
         self.figures = RunFigures()
         self._frames: list[RolloutFrame] = []  # of the subtask under way, when capturing
         self._capture_from_ns: int | None = None  # episode time 0 of the subtask under way
         self._cot = self._plan = None
-        if capture:
+        self._trace = TraceWriter(trace_dir) if trace_dir is not None else None
+        if capture or self._trace is not None:
             self.node.create_subscription(Observation, STACK.observation, self._on_observation, qos.OBSERVATIONS)
+        if capture:
             self.node.create_subscription(Image, STACK.visual_cot_rgb, self._on_cot, qos.STATUS)
             self.node.create_subscription(LatentPlan, STACK.latent_plan, self._on_plan, qos.STATUS)
         self._counting = False
@@ -132,6 +135,8 @@ class Evaluator(GraphOperator):
 
     # -- rollout capture (for the report) -------------------------------------------------------------
     def _on_observation(self, msg: Observation) -> None:
+        if self._trace is not None:
+            self._trace.record("observation", stamp_ns(msg.header.stamp), observation_parts(msg))
         if self._capture_from_ns is None:
             return
         scene = next((c for c in msg.cameras if c.name == "scene"), None)
@@ -163,6 +168,8 @@ class Evaluator(GraphOperator):
         return frames
 
     def _on_chunk(self, msg: ActionChunk) -> None:
+        if self._trace is not None:
+            self._trace.record("chunk", stamp_ns(msg.header.stamp), chunk_parts(msg))
         if self._counting:
             self.figures.chunk_latency_ms.append(1e3 * sum(t.duration_s for t in msg.timing))
             for t in msg.timing:
@@ -207,6 +214,8 @@ class Evaluator(GraphOperator):
             current, subtask_start, elapsed = 0, float(first.elapsed_s), float(first.elapsed_s)
             progressed = time.monotonic()
             self._start_capture(first, subtask_start)
+            if self._trace is not None:
+                self._trace.start(chain.seed, stamp_ns(first.header.stamp) - round(float(first.elapsed_s) * 1e9))
             while current < len(chain.tasks):
                 self.spin(0.05)
                 if self.stop.is_set():
@@ -248,6 +257,8 @@ class Evaluator(GraphOperator):
         finally:
             self._counting = False
             self._capture_from_ns = None
+            if self._trace is not None:
+                self._trace.end()
         # A latched e-stop froze the arm for the rest of this chain; the next one starts from a reset scene, so the
         # harness releases it (a robot's operator would) and says which subtask it ended.
         estop = self.release_estop()
@@ -277,11 +288,12 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedEpisode], run_dir: Path, 
                         on_chain: Callable[[ChainResult], None] = lambda _: None,
                         on_subtask: Callable[[PlannedEpisode, SubtaskResult, list], None] = lambda *_: None,
                         echo=None, domain_id: int | None = None,
-                        on_supervisor: Callable[[Supervisor], None] = lambda _: None) -> GraphRun:
+                        on_supervisor: Callable[[Supervisor], None] = lambda _: None,
+                        trace_dir: Path | None = None) -> GraphRun:
     """Start `graph` (supervised processes), run `chains` through it from an operator thread, stop it.
     `domain_id`: the ROS domain of this graph and its operator (None: ROS_DOMAIN_ID). Called from the main
     thread, SIGINT/SIGTERM stop the run; from another, the caller stops it through the supervisor it is
-    handed (`on_supervisor`)."""
+    handed (`on_supervisor`). `trace_dir`: a digest of every observation and chunk of each chain (eval_trace)."""
     from ssm_vla_policy.launcher import supervisor_for
 
     supervisor = supervisor_for(graph, run_dir, echo=echo, domain_id=domain_id)
@@ -291,7 +303,8 @@ def run_chains_on_graph(graph, chains: Sequence[PlannedEpisode], run_dir: Path, 
     state: dict = {"figures": RunFigures(), "nodes": []}
 
     def operate() -> None:
-        evaluator = Evaluator(limits, stop=stop, policy=policy, capture=capture, domain_id=domain_id)
+        evaluator = Evaluator(limits, stop=stop, policy=policy, capture=capture, domain_id=domain_id,
+                              trace_dir=trace_dir)
         try:
             evaluator.wait_until_ready()
             state["nodes"] = sorted(n for n, _ in evaluator.node.get_node_names_and_namespaces())

@@ -196,7 +196,8 @@ def _handler(args: argparse.Namespace) -> CommandResult:
                                           limits=EvalLimits(sim_s_per_subtask=args.time_limit),
                                           policy=args.policy == "model", capture=report_dir is not None,
                                           on_chain=finished, on_subtask=keep_rollout,
-                                          echo=sys.stderr if args.verbose else None)
+                                          echo=sys.stderr if args.verbose else None,
+                                          trace_dir=Path(args.trace) if args.trace else None)
     except LookupError as exc:
         raise CliError(str(exc)) from None
     finally:
@@ -314,5 +315,8 @@ def register(subparsers: argparse._SubParsersAction, common: argparse.ArgumentPa
     parser.add_argument("--report", metavar="DIR", help="write an HTML report: summary, per-task bars, and GIFs of "
                                                          "failed subtasks (and each task's first success)")
     parser.add_argument("--report-failures", type=int, default=3, help="GIFs of failures kept per task (default 3)")
+    parser.add_argument("--trace", metavar="DIR",
+                        help="write a digest of every observation and chunk of each chain to DIR/seed_<seed>.jsonl, "
+                             "to find where two runs of one chain part (tools/experiments/trace_diff.py)")
     parser.add_argument("--verbose", action="store_true", help="echo the nodes' logs to stderr")
     parser.set_defaults(handler=_handler)
