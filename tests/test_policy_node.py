@@ -132,6 +132,23 @@ def test_replanning_every_third_observation_passes_over_the_others(processes, pr
     assert [c.header.stamp for c in probe.chunks] == [sent[i].header.stamp for i in (0, 3, 6)]
 
 
+def test_an_observation_sent_again_while_its_chunk_is_computed_is_not_answered_before_the_chunk(
+        processes, probe, checkpoint):
+    # A lock-step sim re-sends a frame while it waits; answering the copy let it step on before the chunk existed.
+    start_policy(processes, checkpoint, "replan_every:=1", "publish_visual_cot:=true")
+    assert probe.wait_ready()
+    msg = observation(200.0)
+    for _ in range(5):
+        probe.observations.publish(msg)
+        time.sleep(0.002)
+    stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+    assert spin_until(probe.node, lambda: any(c.header.stamp == msg.header.stamp for c in probe.chunks), 20)
+    spin_until(probe.node, lambda: False, 0.3)
+    answered = [s for s in probe.statuses if (s.observation_stamp.sec, s.observation_stamp.nanosec) == stamp]
+    assert answered and all((s.chunk_stamp.sec, s.chunk_stamp.nanosec) == stamp for s in answered)
+    assert len(probe.chunks) == 1  # the copies computed nothing
+
+
 def test_a_checkpoint_trained_on_other_frames_is_refused_at_startup_naming_the_field(processes, checkpoint):
     proc = processes.start([POLICY, "--ros-args", "-p", f"checkpoint:={checkpoint}", "-p", "camera_size:=128"])
     assert proc.wait(60) == 2

@@ -301,7 +301,11 @@ class PolicyNode(LifecycleNode):
             try:
                 frame = frame_from_observation(msg, self._spec.cameras, self._spec.camera_size)
                 if self._history and self._history[-1].stamp_ns == frame.stamp_ns:
-                    self._acknowledge(msg.header.stamp)  # the same observation again (a lock-step re-send)
+                    # The same observation again (a lock-step sim re-sends its frame while it waits for the answer):
+                    # say again what the node is done with, which is not this frame while its chunk is still being
+                    # computed. Acknowledging it here let the sim step on before the chunk existed, and the chunk
+                    # then took effect at a tick that depended on the machine's load (RELIABILITY finding 18).
+                    self._publish_status()
                     return
             except ObservationError as exc:
                 self._error_locked(f"observation at {to_seconds(msg.header.stamp):.3f} s refused: {exc}")
