@@ -71,10 +71,13 @@ claim() {
   fi
 }
 
+# What a dry run prints for a step: the command shell-quoted, a line to paste.
+show_command() { printf "%q " "$@"; echo; }
+
 # run_step NAME.json COMMAND...: run COMMAND of a claimed step; its --json object goes to NAME.json.
 run_step() {
   local done=$1; shift
-  if [[ $DRY_RUN == 1 ]]; then printf "%q " "$@"; echo; return; fi  # quoted: a line to paste
+  if [[ $DRY_RUN == 1 ]]; then show_command "$@"; return; fi
   log "run: $*"
   "$@" > "$done.part"
   mv "$done.part" "$done"
@@ -173,7 +176,7 @@ stage_compare() {
 # write_comparison OUT.md COMMAND...: run an `ssm-vla compare` into OUT.md (and stdout), one copy only.
 write_comparison() {
   local out=$1; shift
-  if [[ $DRY_RUN == 1 ]]; then printf "%q " "$@"; echo; return; fi  # quoted: a line to paste
+  if [[ $DRY_RUN == 1 ]]; then show_command "$@"; return; fi
   exec {LOCK_FD}> "$out.lock"
   flock -n "$LOCK_FD" || { exec {LOCK_FD}>&-; log "another copy writes $out"; return; }
   "$@" | tee "$out"

@@ -1,21 +1,22 @@
 """CPU seconds (user + sys) of each ROS node a command starts, summed per executable: where a graph's time goes.
 
-    python tools/experiments/cpu_by_node.py ssm-vla eval --variant B --chain-length 1 --chains 3 --seed 300500
+    .venv/bin/python tools/experiments/cpu_by_node.py ssm-vla eval --variant B --chain-length 1 --chains 3 --seed 300500
 
-It samples /proc every 0.5 s while the command runs and keeps each node process's last reading, so a process that
+Run it with the project's .venv python (it reads /proc through ssm_vla_policy.faults.soak.process_sample). It samples
+/proc every 0.5 s while the command runs and keeps each node process's last reading, so a process that
 lives less than one interval is missed and the last half second of each one is not counted. Linux only.
 """
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from ssm_vla_policy.faults.soak import process_sample
+
 NODE_DIRS = ("/lib/piper_sim_bridge/", "/lib/ssm_vla_policy/")  # where the packages' console scripts are installed
-TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 
 
 def node_cpu_seconds() -> dict[int, tuple[str, float]]:
@@ -26,14 +27,12 @@ def node_cpu_seconds() -> dict[int, tuple[str, float]]:
             continue
         try:
             argv = (entry / "cmdline").read_bytes().split(b"\0")
-            stat = (entry / "stat").read_text()
         except OSError:  # ended between the listing and the read
             continue
         script = next((a.decode() for a in argv[:2] if any(d.encode() in a for d in NODE_DIRS)), None)
-        if script is None:
-            continue
-        fields = stat.rsplit(")", 1)[1].split()  # after the command name, which may hold spaces
-        found[int(entry.name)] = (script.rsplit("/", 1)[-1], (int(fields[11]) + int(fields[12])) / TICKS_PER_S)
+        sample = process_sample(int(entry.name)) if script is not None else None
+        if sample is not None:  # None: it ended meanwhile
+            found[int(entry.name)] = (script.rsplit("/", 1)[-1], sample[1])
     return found
 
 

@@ -144,6 +144,11 @@ class Claim:
         return f"{self.better} > {self.worse}" + (f" on {', '.join(self.tasks)}" if self.tasks else "")
 
 
+def discordant(a: dict[Episode, bool], b: dict[Episode, bool], episodes) -> tuple[int, int]:
+    """Of `episodes`, how many only `a` solved and how many only `b` solved (the pairs McNemar's test counts)."""
+    return sum(a[e] and not b[e] for e in episodes), sum(b[e] and not a[e] for e in episodes)
+
+
 def holm_adjusted(p_values: list[float]) -> list[float]:
     """Holm's step-down correction: each p scaled so that every claim judged at ALPHA keeps the chance of any false
     verdict among them at ALPHA."""
@@ -170,8 +175,7 @@ def judge_claims(runs: list[EvalRun], claims: list[Claim]) -> list[dict]:
                                   f"{', '.join(sorted(tasks))})")
         better, worse = by_name[claim.better].first_subtask, by_name[claim.worse].first_subtask
         episodes = [e for e in better if e in worse and (not claim.tasks or e[1] in claim.tasks)]
-        only_better = sum(better[e] and not worse[e] for e in episodes)
-        only_worse = sum(worse[e] and not better[e] for e in episodes)
+        only_better, only_worse = discordant(better, worse, episodes)
         results.append({"claim": str(claim), "better": claim.better, "worse": claim.worse, "tasks": list(claim.tasks),
                         "episodes": len(episodes), "better_successes": sum(better[e] for e in episodes),
                         "worse_successes": sum(worse[e] for e in episodes), "only_better_solved": only_better,
@@ -252,8 +256,7 @@ def compare(runs: list[EvalRun], common: bool = False, claims: list[Claim] = ())
                             for t in tasks},
                "node": {k: run.summary.get(k) for k in NODE_FIGURES}}
         if run is not reference:
-            only_this = sum(outcomes[e] and not reference_solved[e] for e in outcomes)
-            only_ref = sum(reference_solved[e] and not outcomes[e] for e in outcomes)
+            only_this, only_ref = discordant(outcomes, reference_solved, outcomes)
             row["against_reference"] = {"reference": reference.name, "only_this_solved": only_this,
                                         "only_reference_solved": only_ref,
                                         "mcnemar_p": round(mcnemar_exact_p(only_this, only_ref), 4)}
