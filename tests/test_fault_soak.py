@@ -5,7 +5,8 @@ from __future__ import annotations
 import os
 
 import pytest
-from ssm_vla_policy.faults.soak import ResourceLog, process_sample, soak_scenarios
+from ssm_vla_policy.faults.soak import ResourceLog, soak_scenarios
+from ssm_vla_policy.process_stats import process_sample
 
 
 def test_a_running_process_has_a_resident_set_and_cpu_time_and_a_gone_one_has_none():

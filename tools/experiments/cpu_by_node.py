@@ -2,7 +2,7 @@
 
     .venv/bin/python tools/experiments/cpu_by_node.py ssm-vla eval --variant B --chain-length 1 --chains 3 --seed 300500
 
-Run it with the project's .venv python (it reads /proc through ssm_vla_policy.faults.soak.process_sample). It samples
+Run it with the project's .venv python (it reads /proc through ssm_vla_policy.process_stats.process_sample). It samples
 /proc every 0.5 s while the command runs and keeps each node process's last reading, so a process that
 lives less than one interval is missed and the last half second of each one is not counted. Linux only.
 """
@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from ssm_vla_policy.faults.soak import process_sample
+from ssm_vla_policy.process_stats import process_sample
 
 NODE_DIRS = ("/lib/piper_sim_bridge/", "/lib/ssm_vla_policy/")  # where the packages' console scripts are installed
 

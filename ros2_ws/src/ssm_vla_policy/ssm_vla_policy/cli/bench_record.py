@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -25,6 +24,8 @@ import time
 from pathlib import Path
 
 from ssm_vla.interface import CAMERA_NAMES, camera_topic
+
+from ssm_vla_policy.process_stats import process_sample
 
 RATE_HZ = 30.0
 SIZES = {"224": (224, 224), "480": (640, 480)}  # key: (width, height)
@@ -88,9 +89,13 @@ def _publish(width: int, height: int, rate_hz: float, duration_s: float) -> int:
 
 # ----------------------------------------------------------------------------------------- the bench
 
-def _cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+def _cpu_seconds_of(pid: int) -> float:
+    sample = process_sample(pid)
+    if sample is None:
+        from ssm_vla.cli.output import CliError
+
+        raise CliError(f"bench record: the recorder (pid {pid}) is gone; see its log")
+    return sample[1]
 
 
 class _Services:
@@ -151,7 +156,7 @@ def _episode(services: _Services, recorder: subprocess.Popen, size: tuple[int, i
             tasks=["bench_record"], instructions=[], source="ssm-vla bench record", variant=label))
         if not started.success:
             raise CliError(f"bench record: start_recording refused: {started.message}")
-        cpu0, wall0 = _cpu_seconds(recorder.pid), time.monotonic()
+        cpu0, wall0 = _cpu_seconds_of(recorder.pid), time.monotonic()
         publisher.stdin.write("GO\n")
         publisher.stdin.flush()
         result = json.loads(publisher.stdout.readline())
@@ -160,7 +165,7 @@ def _episode(services: _Services, recorder: subprocess.Popen, size: tuple[int, i
         publisher.wait(10)
         services.executor.spin_once(timeout_sec=0.5)
         stopped = services.call(services.stop, stop_type.Request())
-        cpu1, wall1 = _cpu_seconds(recorder.pid), time.monotonic()
+        cpu1, wall1 = _cpu_seconds_of(recorder.pid), time.monotonic()
     finally:
         if publisher.poll() is None:
             publisher.kill()

@@ -23,29 +23,16 @@ import numpy as np
 
 from ssm_vla_policy.faults.command_monitor import COMMAND_STREAM_FILE, CommandMonitor
 from ssm_vla_policy.faults.scenarios import SCENARIOS, Scenario
+from ssm_vla_policy.process_stats import process_sample
 
 SOAK_TASKS = ("lift_blue_block", "push_red_block_left", "push_red_block_right", "put_ball_in_box", "stack_blocks",
               "open_drawer", "close_drawer")
 EPISODE_SIM_S = 20.0
 RELAYED = ("scene", "wrist")
-_PAGE = os.sysconf("SC_PAGE_SIZE")
-_TICKS = os.sysconf("SC_CLK_TCK")
 
 
 def soak_scenarios() -> list[Scenario]:
     return [s for s in SCENARIOS if s.policy == "expert" and not s.records]
-
-
-def process_sample(pid: int) -> tuple[float, float] | None:
-    """(resident set in MB, CPU seconds used so far) of a process, from /proc; None once it is gone."""
-    try:
-        with open(f"/proc/{pid}/statm", encoding="ascii") as f:
-            rss_pages = int(f.read().split()[1])
-        with open(f"/proc/{pid}/stat", encoding="ascii") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-        return rss_pages * _PAGE / 2**20, (int(fields[11]) + int(fields[12])) / _TICKS  # utime + stime
-    except (OSError, IndexError, ValueError):
-        return None
 
 
 @dataclass
