@@ -125,7 +125,7 @@ class _Services:
         future = client.call_async(request)
         while not future.done():
             if time.monotonic() > deadline:
-                raise CliError("the recorder did not answer")
+                raise CliError(f"the recorder did not answer {client.srv_name} within {timeout_s:.0f} s")
             self.executor.spin_once(timeout_sec=0.05)
         return future.result()
 
@@ -164,7 +164,8 @@ def _episode(services: _Services, recorder: subprocess.Popen, size: tuple[int, i
             raise CliError(f"bench record: {result['error']}")
         publisher.wait(10)
         services.executor.spin_once(timeout_sec=0.5)
-        stopped = services.call(services.stop, stop_type.Request())
+        # The stop waits behind the images queued before it and then closes the bag: on a loaded machine, a while.
+        stopped = services.call(services.stop, stop_type.Request(), timeout_s=120.0)
         cpu1, wall1 = _cpu_seconds_of(recorder.pid), time.monotonic()
     finally:
         if publisher.poll() is None:
