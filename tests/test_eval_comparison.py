@@ -121,6 +121,17 @@ def test_a_p_value_too_small_for_three_decimals_is_printed_with_its_exponent():
     assert format_p_value(0.0625) == "p = 0.062" and format_p_value(2.1e-6) == "p = 2.1e-06"
 
 
+def test_a_very_small_p_keeps_its_digits_in_the_table_and_the_json(tmp_path):
+    seeds = range(100000, 100040)
+    full = load_run(eval_dir(tmp_path, "full", set(seeds), seeds=seeds))
+    none = load_run(eval_dir(tmp_path, "none", set(), seeds=seeds))
+    table = compare([full, none], claims=[Claim.parse("full>none")])
+    (claim,) = table["claims"]
+    assert claim["mcnemar_p"] == pytest.approx(2 / 2**40, rel=0.05) and claim["holm_p"] == claim["mcnemar_p"]
+    assert table["runs"][1]["against_reference"]["mcnemar_p"] == claim["mcnemar_p"]
+    assert "p = 1.8e-12" in markdown(table) and "p = 0.0e+00" not in markdown(table)
+
+
 def test_a_run_stopped_before_its_summary_is_read_from_its_journal(tmp_path):
     run = load_run(journal_dir(tmp_path, "running", solved={100000, 100001, 100003}))
     assert not run.finished and len(run.chains) == 4

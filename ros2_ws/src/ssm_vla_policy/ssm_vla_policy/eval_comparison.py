@@ -186,7 +186,7 @@ def judge_claims(runs: list[EvalRun], claims: list[Claim]) -> list[dict]:
             verdict = "holds" if seen > 0 else "reversed"
         else:
             verdict = "undecided: " + ("same direction" if seen > 0 else "opposite direction" if seen < 0 else "tie")
-        result.update(mcnemar_p=round(result["mcnemar_p"], 4), holm_p=round(p, 4), verdict=verdict)
+        result.update(mcnemar_p=rounded_p(result["mcnemar_p"]), holm_p=rounded_p(p), verdict=verdict)
     return results
 
 
@@ -259,7 +259,7 @@ def compare(runs: list[EvalRun], common: bool = False, claims: list[Claim] = ())
             only_this, only_ref = discordant(outcomes, reference_solved, outcomes)
             row["against_reference"] = {"reference": reference.name, "only_this_solved": only_this,
                                         "only_reference_solved": only_ref,
-                                        "mcnemar_p": round(mcnemar_exact_p(only_this, only_ref), 4)}
+                                        "mcnemar_p": rounded_p(mcnemar_exact_p(only_this, only_ref))}
         rows.append(row)
     protocol = {k: reference.summary[k] for k in PROTOCOL}
     return {"protocol": {**protocol, "seed": reference.summary.get("seed"), "episodes": len(reference.first_subtask)},
@@ -316,6 +316,11 @@ def markdown_claims(claims: list[dict]) -> str:
                   f"Holm's correction is over the {len(claims)} claim(s) of this table; a verdict is at the "
                   f"{ALPHA:.0%} level after it."]
     return "\n".join(lines)
+
+
+def rounded_p(p: float) -> float:
+    """p to four decimals, or to two significant digits where four decimals would make it 0."""
+    return round(p, 4) if p >= 0.0005 else float(f"{p:.2g}")
 
 
 def format_p_value(p: float) -> str:
