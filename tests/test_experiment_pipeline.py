@@ -14,9 +14,10 @@ from ssm_vla.vla.config import PRESETS as VLA_PRESETS
 SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "experiments" / "abc_pipeline.sh"
 
 
-def dry_run(root: Path, *stages: str) -> list[list[str]]:
+def dry_run(root: Path, *stages: str, runs: str | None = None) -> list[list[str]]:
     """The commands the pipeline would run, each split into its words (the log lines left out)."""
-    out = subprocess.run(["bash", str(SCRIPT), "--root", str(root), "--dry-run", *stages], capture_output=True,
+    only = ["--runs", runs] if runs else []
+    out = subprocess.run(["bash", str(SCRIPT), "--root", str(root), *only, "--dry-run", *stages], capture_output=True,
                          text=True, timeout=60, check=True).stdout
     return [shlex.split(line) for line in out.splitlines() if "ssm-vla " in line and not line[:4].isdigit()]
 
@@ -76,6 +77,27 @@ def test_the_paper_s_ordering_is_stated_as_claims_over_the_six_runs():
     claims = [compare[i + 1] for i, w in enumerate(compare) if w == "--claim"]
     assert len(names) == 6 and len(claims) == 7
     assert all(side in names for claim in claims for side in claim.split("@")[0].split(">"))
+
+
+def test_runs_limits_the_trainings_evaluations_and_claims_to_the_runs_named():
+    commands = dry_run(Path("/nonexistent/root"), "lam", "vla", "eval", "compare",
+                       runs="vla-tiny,vla-causal,vla-no-depth")
+    trained = [Path(option(c, "--out")).name for c in commands if subcommand(c)[0] == "train"]
+    evaluated = [Path(option(c, "--checkpoint")).name for c in commands if subcommand(c)[0] == "eval"]
+    (compare,) = [c for c in commands if subcommand(c)[0] == "compare"]
+    claims = [compare[i + 1] for i, w in enumerate(compare) if w == "--claim"]
+    assert trained == ["lam-tiny", "vla-tiny", "vla-causal", "vla-no-depth"]  # no one-frame LAM: no run reads it
+    assert evaluated == ["vla-tiny", "vla-causal", "vla-no-depth"]
+    assert option(compare, "--names") == "SSM-VLA tiny,causal attention,w/o depth"
+    assert claims == ["SSM-VLA tiny>causal attention", "w/o depth>causal attention",
+                      "SSM-VLA tiny>w/o depth@open_drawer,close_drawer,put_block_in_drawer"]
+
+
+def test_an_unknown_run_is_refused_with_exit_2(tmp_path):
+    result = subprocess.run(["bash", str(SCRIPT), "--root", str(tmp_path), "--runs", "vla-tiny,vla-huge", "--dry-run"],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2
+    assert "unknown run 'vla-huge'" in result.stderr
 
 
 def test_the_evaluations_cover_every_task_of_the_suite():

@@ -4,8 +4,11 @@
 # closed-loop single tasks on A -> one comparison table; then a candidate to ship, trained the same way and chosen
 # against vla-tiny on B at tuning seeds.
 #
-#   tools/experiments/abc_pipeline.sh [--root DIR] [--dry-run] [STAGE ...]   (default root: ./experiments; all stages)
-#   stages: collect dataset lam vla validate eval compare candidates
+#   tools/experiments/abc_pipeline.sh [--root DIR] [--runs NAME,...] [--dry-run] [STAGE ...]
+#   stages: collect dataset lam vla validate eval compare candidates (default: all; default root: ./experiments)
+#   --runs trains, validates, evaluates and compares only these of the six runs (vla-tiny vla-act vla-no-lam
+#     vla-lam1f vla-causal vla-no-depth), and the comparison states only the claims between them: a rerun of part
+#     of the table in hours rather than a day. Its partners must be rerun too: runs pair only within one collection.
 #   --dry-run prints each step's command (and whether it is done) without running it.
 #
 # Every stage is resumable and skips what is done: run the same command again after an interruption (a killed
@@ -24,16 +27,30 @@
 # episode by episode, which is meaningful only on one code revision (eval.json records it).
 set -euo pipefail
 
-ROOT=experiments DRY_RUN=0
+ROOT=experiments DRY_RUN=0 ONLY=
 while [[ $# -gt 0 ]]; do
   case $1 in
     --root) ROOT=$2; shift 2 ;;
+    --runs) ONLY=$2; shift 2 ;;
     --dry-run) DRY_RUN=1; shift ;;
     *) break ;;
   esac
 done
 STAGES=("$@")
 [[ ${#STAGES[@]} -eq 0 ]] && STAGES=(collect dataset lam vla validate eval compare candidates)
+
+# The six runs of the comparison, with the names its table gives them.
+ALL_VLAS=(vla-tiny vla-act vla-no-lam vla-lam1f vla-causal vla-no-depth)
+declare -A LABEL=([vla-tiny]="SSM-VLA tiny" [vla-act]="ACT baseline" [vla-no-lam]="w/o LAM"
+                  [vla-lam1f]="LAM one frame" [vla-causal]="causal attention" [vla-no-depth]="w/o depth")
+VLAS=("${ALL_VLAS[@]}")
+if [[ -n $ONLY ]]; then
+  IFS=, read -ra VLAS <<< "$ONLY"
+  for name in "${VLAS[@]}"; do
+    [[ -n ${LABEL[$name]+set} ]] || { echo "unknown run '$name' in --runs (${ALL_VLAS[*]})" >&2; exit 2; }
+  done
+fi
+selected() { [[ " ${VLAS[*]} " == *" $1 "* ]]; }
 
 REPO=$(cd "$(dirname "$0")/../.." && pwd)
 SSM=${SSM_VLA:-$REPO/.venv/bin/ssm-vla}
@@ -131,19 +148,22 @@ train() {
 }
 
 stage_lam() {
-  train lam lam-tiny --config tiny
-  train lam lam-tiny-1f --config tiny --ablation one_frame
+  train lam lam-tiny --config tiny  # every other run's plan, and the candidate's
+  if selected vla-lam1f; then train lam lam-tiny-1f --config tiny --ablation one_frame; fi
 }
 
-VLAS=(vla-tiny vla-act vla-no-lam vla-lam1f vla-causal vla-no-depth)
 stage_vla() {
   local lam=$RUNS/lam-tiny
-  train vla vla-tiny --config tiny --lam "$lam" --set train.val_every=200
-  train vla vla-act --config baseline_act --set train.val_every=200
-  train vla vla-no-lam --config tiny --ablation no_lam --set train.val_every=200
-  train vla vla-lam1f --config tiny --ablation lam_one_frame --lam "$RUNS/lam-tiny-1f" --set train.val_every=200
-  train vla vla-causal --config tiny --ablation causal --lam "$lam" --set train.val_every=200
-  train vla vla-no-depth --config tiny --ablation no_depth --lam "$lam" --set train.val_every=200
+  if selected vla-tiny; then train vla vla-tiny --config tiny --lam "$lam" --set train.val_every=200; fi
+  if selected vla-act; then train vla vla-act --config baseline_act --set train.val_every=200; fi
+  if selected vla-no-lam; then train vla vla-no-lam --config tiny --ablation no_lam --set train.val_every=200; fi
+  if selected vla-lam1f; then
+    train vla vla-lam1f --config tiny --ablation lam_one_frame --lam "$RUNS/lam-tiny-1f" --set train.val_every=200
+  fi
+  if selected vla-causal; then train vla vla-causal --config tiny --ablation causal --lam "$lam" --set train.val_every=200; fi
+  if selected vla-no-depth; then
+    train vla vla-no-depth --config tiny --ablation no_depth --lam "$lam" --set train.val_every=200
+  fi
 }
 
 stage_validate() {
@@ -160,16 +180,21 @@ stage_eval() {
   done
 }
 
+# The paper's ablation ordering, as BETTER>WORSE[@TASK,...] between runs: full > one-frame LAM > no LAM, the causal
+# mask below every other SSM-VLA variant, and depth helping on the three drawer tasks.
+CLAIMS=("vla-tiny>vla-lam1f" "vla-lam1f>vla-no-lam" "vla-tiny>vla-causal" "vla-lam1f>vla-causal"
+        "vla-no-lam>vla-causal" "vla-no-depth>vla-causal" "vla-tiny>vla-no-depth@open_drawer,close_drawer,put_block_in_drawer")
 stage_compare() {
-  local dirs=()
-  for name in "${VLAS[@]}"; do dirs+=("$EVALS/$name-A-single"); done
-  # The paper's ablation ordering as claims, each tested on the paired episodes (Holm-corrected over all seven).
+  if [[ ${#VLAS[@]} -lt 2 ]]; then log "one run: nothing to compare"; return; fi
+  local name dirs=() names=() claims=() claim better worse tasks
+  for name in "${VLAS[@]}"; do dirs+=("$EVALS/$name-A-single"); names+=("${LABEL[$name]}"); done
+  for claim in "${CLAIMS[@]}"; do  # each between two of the runs compared, tested on the paired episodes (Holm)
+    better=${claim%%>*} worse=${claim#*>} tasks=
+    [[ $worse == *@* ]] && tasks=@${worse#*@} worse=${worse%%@*}
+    selected "$better" && selected "$worse" && claims+=(--claim "${LABEL[$better]}>${LABEL[$worse]}$tasks")
+  done
   local command=("$SSM" compare "${dirs[@]}" --figure "$EVALS/compare-A-single.png"
-                 --names "SSM-VLA tiny,ACT baseline,w/o LAM,LAM one frame,causal attention,w/o depth"
-                 --claim "SSM-VLA tiny>LAM one frame" --claim "LAM one frame>w/o LAM"
-                 --claim "SSM-VLA tiny>causal attention" --claim "LAM one frame>causal attention"
-                 --claim "w/o LAM>causal attention" --claim "w/o depth>causal attention"
-                 --claim "SSM-VLA tiny>w/o depth@open_drawer,close_drawer,put_block_in_drawer")
+                 --names "$(IFS=,; echo "${names[*]}")" "${claims[@]}")
   write_comparison "$EVALS/compare-A-single.md" "${command[@]}"
 }
 
