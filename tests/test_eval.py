@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from cli_helpers import single_json_object, ssm_vla
 from PIL import Image
-from ssm_vla_policy.eval_report import RolloutFrame, write_html, write_rollout_gif, write_task_bars
+from ssm_vla_policy.eval_report import (RolloutFrame, write_html, write_rollout_gif, write_rollout_strip,
+                                        write_task_bars)
 from ssm_vla_policy.eval_results import ChainResult, SubtaskResult, average_length, per_task, success_after, summary
 from ssm_vla_policy.evaluation import plan_chains
 from ssm_vla.provenance import code_revision
@@ -116,6 +117,15 @@ def test_a_chunk_that_dips_below_the_workspace_floor_is_moved_just_inside_it_and
     assert np.allclose(out[:, [0, 1, 3, 4, 5, 6]], rows[:, [0, 1, 3, 4, 5, 6]])  # x, rotation, gripper as asked
     same, none = keep_in_workspace(rows, "joint_absolute@1", np.asarray(HOME_ARM_POSITIONS), kinematics, box)
     assert none == 0 and np.array_equal(same, rows)
+
+
+def test_a_rollout_strip_shows_moments_evenly_spaced_in_sim_time_even_when_a_frame_is_missing(tmp_path):
+    kept = [i for i in range(61) if i != 5]  # 10 Hz for 6 s, one observation missed at 0.5 s
+    frames = [RolloutFrame(0.1 * i, np.full((32, 32, 3), i, np.uint8), None, None) for i in kept]
+    strip = np.asarray(Image.open(write_rollout_strip(frames, "open the drawer", True, tmp_path / "strip.png")))
+    panel_h, panel_w = strip.shape[0] // 2, strip.shape[1] // 3
+    shown = [int(strip[row * panel_h + 40, col * panel_w + 5, 0]) for row in range(2) for col in range(3)]
+    assert shown == [0, 12, 24, 36, 48, 60]  # 0.0, 1.2, ... 6.0 s
 
 
 def test_a_rollout_gif_has_a_frame_per_two_observations_and_the_report_links_every_gif(tmp_path):

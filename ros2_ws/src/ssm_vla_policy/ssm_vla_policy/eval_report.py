@@ -27,6 +27,11 @@ class RolloutFrame:
     tokens_per_keyframe: int = 4
 
 
+def _verdict(success: bool) -> str:
+    # Stamped on every panel: "SUCCESS" alone over the first frame reads as done at t = 0.
+    return f"episode: {'SUCCESS' if success else 'FAILED (time limit)'}"
+
+
 def _panel(frame: RolloutFrame, instruction: str, verdict: str) -> Image.Image:
     h, w = frame.scene.shape[:2]
     size = (w * SCALE, h * SCALE)
@@ -48,7 +53,7 @@ def _panel(frame: RolloutFrame, instruction: str, verdict: str) -> Image.Image:
 def write_rollout_gif(frames: Sequence[RolloutFrame], instruction: str, success: bool, path: Path,
                       every: int = 2) -> Path:
     """An animated GIF of a subtask (every `every`-th observation; 10 Hz observations -> 5 fps, real time)."""
-    verdict = "SUCCESS" if success else "FAILED (time limit)"
+    verdict = _verdict(success)
     chosen = list(frames[::every]) or list(frames[-1:])
     images = [_panel(f, instruction, verdict) for f in chosen]
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -59,9 +64,12 @@ def write_rollout_gif(frames: Sequence[RolloutFrame], instruction: str, success:
 
 def write_rollout_strip(frames: Sequence[RolloutFrame], instruction: str, success: bool, path: Path,
                         count: int = 6) -> Path:
-    """A PNG of `count` moments of a subtask, evenly spaced from start to end, one above the other's row."""
-    verdict = "SUCCESS" if success else "FAILED (time limit)"
-    picks = [frames[round(i)] for i in np.linspace(0, len(frames) - 1, min(count, len(frames)))]
+    """A PNG of `count` moments of a subtask, evenly spaced in sim time from start to end, in rows of three."""
+    verdict = _verdict(success)
+    # Spaced by time, not by index: a frame the viewer missed under load must not shift every later pick.
+    times = np.array([f.sim_s for f in frames])
+    targets = np.linspace(times[0], times[-1], min(count, len(frames)))
+    picks = [frames[int(np.argmin(np.abs(times - t)))] for t in targets]
     panels = [_panel(f, instruction, verdict) for f in picks]
     w, h = panels[0].size
     cols = min(3, len(panels))
