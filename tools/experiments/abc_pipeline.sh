@@ -152,18 +152,21 @@ stage_lam() {
   if selected vla-lam1f; then train lam lam-tiny-1f --config tiny --ablation one_frame; fi
 }
 
+# train_vla NAME ARGS...: one of the comparison's runs, trained the same way as the others, unless --runs leaves it out.
+train_vla() {
+  local name=$1; shift
+  selected "$name" || return 0
+  train vla "$name" "$@" --set train.val_every=200
+}
+
 stage_vla() {
   local lam=$RUNS/lam-tiny
-  if selected vla-tiny; then train vla vla-tiny --config tiny --lam "$lam" --set train.val_every=200; fi
-  if selected vla-act; then train vla vla-act --config baseline_act --set train.val_every=200; fi
-  if selected vla-no-lam; then train vla vla-no-lam --config tiny --ablation no_lam --set train.val_every=200; fi
-  if selected vla-lam1f; then
-    train vla vla-lam1f --config tiny --ablation lam_one_frame --lam "$RUNS/lam-tiny-1f" --set train.val_every=200
-  fi
-  if selected vla-causal; then train vla vla-causal --config tiny --ablation causal --lam "$lam" --set train.val_every=200; fi
-  if selected vla-no-depth; then
-    train vla vla-no-depth --config tiny --ablation no_depth --lam "$lam" --set train.val_every=200
-  fi
+  train_vla vla-tiny --config tiny --lam "$lam"
+  train_vla vla-act --config baseline_act
+  train_vla vla-no-lam --config tiny --ablation no_lam
+  train_vla vla-lam1f --config tiny --ablation lam_one_frame --lam "$RUNS/lam-tiny-1f"
+  train_vla vla-causal --config tiny --ablation causal --lam "$lam"
+  train_vla vla-no-depth --config tiny --ablation no_depth --lam "$lam"
 }
 
 stage_validate() {
