@@ -168,7 +168,23 @@ def test_copies_share_the_work_of_a_stage(tmp_path):
 
 
 def test_a_copy_waits_for_the_steps_another_took_before_its_next_stage(tmp_path):
+    events = run_copies(tmp_path / "root", 2, "lam", "vla")
+    last_lam_end = max(t for event, name, t in events if event == "end" and name.startswith("lam-"))
+    first_vla = min(t for event, name, t in events if event == "start" and name.startswith("vla-"))
+    assert first_vla > last_lam_end
+
+
+def test_a_run_is_validated_and_evaluated_once_its_own_training_is_done(tmp_path):
+    events = run_copies(tmp_path / "root", 2, "vla", "validate", "eval")
+    end = {name: t for event, name, t in events if event == "end"}
+    start = {name: t for event, name, t in events if event == "start"}
+    runs = [name for name in start if name.startswith("vla-") and "." not in name and not name.endswith("-single")]
+    assert len(runs) == 6
+    assert all(start[f"{run}.validate"] > end[run] and start[f"{run}-A-single"] > end[run] for run in runs)
+
+
+def test_a_copy_validates_the_runs_already_trained_while_the_other_trains_the_last(tmp_path):
     events = run_copies(tmp_path / "root", 2, "vla", "validate")
     last_training_end = max(t for event, name, t in events if event == "end" and "validate" not in name)
     first_validation = min(t for event, name, t in events if event == "start" and "validate" in name)
-    assert first_validation > last_training_end
+    assert first_validation < last_training_end  # the fake's vla-no-depth trains 1 s longer than the others

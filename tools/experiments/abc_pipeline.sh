@@ -18,9 +18,10 @@
 # It takes about 20 hours on 2 cores (collection 1 h, each VLA training 35-60 min, each A evaluation ~75 min).
 #
 # Copies of it started side by side share the work, one step each at a time: a step is taken under NAME.json.lock,
-# a copy that finds it taken goes on to the next step, and waits for the taken ones before its next stage. A
-# training uses one core (THREADS=1), so two copies keep a 2-core machine busy through the six trainings; give
-# each EVAL_WORKERS=1 so that their evaluations do not run four graphs on two cores.
+# a copy that finds it taken goes on to the next step, and waits for the taken ones before its next stage. A run's
+# validation and evaluation wait for its own training only, so a copy that finds the last training taken validates
+# and evaluates the runs already trained instead of idling. A training uses one core (THREADS=1), so two copies keep
+# a 2-core machine busy; give each EVAL_WORKERS=1 so that their evaluations do not run four graphs on two cores.
 #
 # Settings are chosen on A-C only: variant D never appears here, and the evaluation seeds (100000..) are not
 # the tuning seeds (300000.., variant B). Run it from a checkout of one commit: the six evaluations are paired
@@ -104,15 +105,30 @@ run_step() {
 
 step() { claim "$1" || return 0; run_step "$@"; }
 
+# wait_for NAME.json: until the step's result is on disk (another copy may be making it); exit when it never comes.
+wait_for() {
+  local done=$1
+  [[ $DRY_RUN == 1 || -s $done ]] && return 0
+  log "waiting for another copy: $done"
+  [[ -e $done.lock ]] && flock "$done.lock" true
+  [[ -s $done ]] || { log "no $done: the copy that took it stopped without it, or its stage was not run"; exit 1; }
+}
+
 # The steps other copies took: the next stage may need their results.
 wait_for_taken() {
   local done
-  for done in "${TAKEN[@]}"; do
-    log "waiting for another copy: $done"
-    flock "$done.lock" true
-    [[ -s $done ]] || { log "the copy that took $done stopped without its result; run the script again"; exit 1; }
-  done
+  for done in "${TAKEN[@]}"; do wait_for "$done"; done
   TAKEN=()
+}
+
+# per_trained_run FUNCTION: FUNCTION NAME for each run, those already trained first, then each of the others once
+# its training (another copy's) is done.
+per_trained_run() {
+  local name later=()
+  for name in "${VLAS[@]}"; do
+    if [[ -s $RUNS/$name.train.json ]]; then "$1" "$name"; else later+=("$name"); fi
+  done
+  for name in "${later[@]}"; do wait_for "$RUNS/$name.train.json"; "$1" "$name"; done
 }
 
 stage_collect() {
@@ -169,19 +185,15 @@ stage_vla() {
   train_vla vla-no-depth --config tiny --ablation no_depth --lam "$lam"
 }
 
-stage_validate() {
-  for name in "${VLAS[@]}"; do
-    step "$RUNS/$name.validate.json" nice -n 10 "$SSM" vla validate --ckpt "$RUNS/$name" --data "$DS" --json
-  done
-}
+validate_run() { step "$RUNS/$1.validate.json" nice -n 10 "$SSM" vla validate --ckpt "$RUNS/$1" --data "$DS" --json; }
+stage_validate() { per_trained_run validate_run; }
 
-stage_eval() {
-  # Single tasks on the seen variant A, 20 episodes of each task at seeds 100000..100199; two graphs side by side.
-  for name in "${VLAS[@]}"; do
-    step "$EVALS/$name-A-single.json" nice -n 10 "$SSM" eval --checkpoint "$RUNS/$name" --variant A \
-      --chain-length 1 --chains 20 --tasks "$TASKS" --workers "$EVAL_WORKERS" --out "$EVALS/$name-A-single" --json
-  done
+# Single tasks on the seen variant A, 20 episodes of each task at seeds 100000..100199.
+eval_run() {
+  step "$EVALS/$1-A-single.json" nice -n 10 "$SSM" eval --checkpoint "$RUNS/$1" --variant A \
+    --chain-length 1 --chains 20 --tasks "$TASKS" --workers "$EVAL_WORKERS" --out "$EVALS/$1-A-single" --json
 }
+stage_eval() { per_trained_run eval_run; }
 
 # The paper's ablation ordering, as BETTER>WORSE[@TASK,...] between runs: full > one-frame LAM > no LAM, the causal
 # mask below every other SSM-VLA variant, and depth helping on the three drawer tasks.
@@ -240,7 +252,8 @@ for stage in "${STAGES[@]}"; do  # all checked before any runs: a typo must not 
   declare -F "stage_$stage" > /dev/null || { echo "unknown stage '$stage' (collect dataset lam vla validate eval compare candidates)" >&2; exit 2; }
 done
 for stage in "${STAGES[@]}"; do
-  wait_for_taken
+  # validate and eval wait for each run's training themselves (per_trained_run), and need nothing else before them
+  [[ $stage == validate || $stage == eval ]] || wait_for_taken
   log "stage $stage"
   "stage_$stage"
 done
