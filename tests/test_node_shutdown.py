@@ -1,12 +1,17 @@
-"""A spin that SIGINT/SIGTERM ends is a clean exit; an error of a live context is not swallowed (no ROS graph)."""
+"""A spin or a start-up that SIGINT/SIGTERM ends is a clean exit; an error of a live context is not swallowed (no ROS
+graph)."""
 
 from __future__ import annotations
+
+import os
+import subprocess
+import sys
 
 import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-from ssm_vla_ros.node_runtime import until_shutdown
+from ssm_vla_ros.node_runtime import RCLError, shut_down, until_shutdown
 
 
 @pytest.fixture
@@ -41,3 +46,54 @@ def test_ctrl_c_ends_the_spin_quietly(spinning):
     context, _ = spinning
     with until_shutdown(context):
         raise KeyboardInterrupt
+
+
+def test_a_context_the_signal_handler_shut_down_under_try_shutdown_is_no_error(spinning, monkeypatch):
+    # rclpy's signal thread shuts the context down between try_shutdown's ok() and its call (finding 20)
+    context, _ = spinning
+
+    def racing_try_shutdown(context=None):
+        context.shutdown()
+        raise RCLError("failed to shutdown: rcl_shutdown already called on the given context")
+
+    monkeypatch.setattr(rclpy, "try_shutdown", racing_try_shutdown)
+    shut_down(context)
+    assert not rclpy.ok(context=context)
+
+
+def test_a_failing_shutdown_of_a_live_context_goes_on_up(spinning, monkeypatch):
+    context, _ = spinning
+
+    def failing_try_shutdown(context=None):
+        raise RCLError("a real failure")
+
+    monkeypatch.setattr(rclpy, "try_shutdown", failing_try_shutdown)
+    with pytest.raises(RuntimeError, match="a real failure"):
+        shut_down(context)
+
+
+SIGNALLED_IMPORT = """
+import os, signal, time
+os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C in the middle of an extension's initialisation
+for _ in range(100):
+    time.sleep(0.001)  # bytecode after the signal: where Python would raise KeyboardInterrupt, were it delivered
+finished = True
+"""
+
+
+def test_a_sigint_during_the_heavy_imports_waits_until_they_are_done_and_then_ends_the_node(tmp_path):
+    (tmp_path / "signalled_import.py").write_text(SIGNALLED_IMPORT)
+    probe = ("import sys; from ssm_vla_ros.node_runtime import preload; ok = preload(['signalled_import']); "
+             "print(ok, sys.modules['signalled_import'].finished)")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False", "True"]
+
+
+def test_heavy_imports_without_a_signal_are_imported(tmp_path):
+    (tmp_path / "quiet_import.py").write_text("finished = True\n")
+    probe = "import sys; from ssm_vla_ros.node_runtime import preload; print(preload(['quiet_import']), 'quiet_import' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert done.stdout.split() == ["True", "True"], done.stderr

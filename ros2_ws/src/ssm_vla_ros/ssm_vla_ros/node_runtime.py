@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
 import math
 import os
+import signal
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
@@ -170,12 +172,47 @@ def until_shutdown(context: rclpy.context.Context | None = None) -> Iterator[Non
             raise
 
 
-def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[str] | None = None) -> int:
+def shut_down(context: rclpy.context.Context | None = None) -> None:
+    """Shut the context (default: rclpy's global one) down, if a signal has not done so already.
+
+    rclpy's signal handler shuts the context down from a thread of its own, so it can get there between
+    try_shutdown's check and its call; the call then raises RCLError "rcl_shutdown already called", which is no
+    error here. (Seen once in 350 SIGINTs of the node executables beside two trainings, RELIABILITY finding 20.)"""
+    try:
+        rclpy.try_shutdown(context=context)
+    except RuntimeError:
+        if rclpy.ok(context=context):
+            raise
+
+
+def preload(modules: Sequence[str]) -> bool:
+    """Import `modules` with a SIGINT held back until the imports are done; False when one came meanwhile (the
+    caller then exits cleanly, before touching ROS).
+
+    A KeyboardInterrupt raised inside an extension module's initialisation can abort the process: torch's c10d
+    bindings do not catch it, and `import torch` then ends in std::terminate (SIGABRT, RELIABILITY finding 20).
+    A handler that only notes the signal lets the imports finish. (Blocking the signal would not do: a
+    process-directed signal goes to any thread that does not block it, and numpy's and rclpy's threads exist.)"""
+    signals: list[int] = []
+    previous = signal.getsignal(signal.SIGINT)
+    if previous != signal.SIG_IGN:  # SIG_IGN: a background job's, which no SIGINT ends before rclpy.init anyway
+        signal.signal(signal.SIGINT, lambda signum, _frame: signals.append(signum))
+    try:
+        for name in modules:
+            importlib.import_module(name)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    return not signals
+
+
+def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[str] | None = None,
+             heavy_imports: Sequence[str] = ()) -> int:
     """Entry point body of every node executable.
 
     `--help` prints the description and exits without touching ROS; everything else is passed to
     rclpy (so `--ros-args -p name:=value -r from:=to` works). SIGINT and SIGTERM end the node
-    cleanly with exit code 0.
+    cleanly with exit code 0. `heavy_imports`: modules the node would otherwise import once it is on the graph
+    (torch for the policy), imported before it joins it with the signals held back (`preload`).
     """
     args = list(sys.argv if argv is None else argv)
     non_ros = rclpy.utilities.remove_ros_args(args)
@@ -190,6 +227,8 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
         print(f"{parser.prog}: error: {EXECUTOR_ENV}={kind!r}: must be one of {', '.join(EXECUTORS)}", file=sys.stderr)
         return 2
     events = kind == "events"
+    if not preload(heavy_imports):
+        return 0
 
     rclpy.init(args=args)
     node = None
@@ -214,5 +253,5 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
         executor.shutdown(timeout_sec=1.0)
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down()
     return 0

@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from ssm_vla.interface import DRIVER
 from ssm_vla_policy.execution.control_loop import freeze_startup_objects
 from ssm_vla_ros import qos
-from ssm_vla_ros.node_runtime import until_shutdown
+from ssm_vla_ros.node_runtime import shut_down, until_shutdown
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(out, "w", encoding="utf-8") as f:
             json.dump(arrivals, f)
         node.destroy_node()
-        rclpy.try_shutdown()
+        shut_down()
     return 0
 
 

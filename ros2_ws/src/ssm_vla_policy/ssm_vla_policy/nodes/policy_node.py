@@ -566,4 +566,5 @@ class PolicyNode(LifecycleNode):
 
 
 def main(argv=None) -> int:
-    return run_node(PolicyNode, DESCRIPTION, argv)
+    # torch and the model code before the node is on the graph: a test or a launch file that sees it may SIGINT it
+    return run_node(PolicyNode, DESCRIPTION, argv, heavy_imports=("torch", "ssm_vla.vla.policy"))
