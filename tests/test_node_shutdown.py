@@ -72,11 +72,12 @@ def test_a_failing_shutdown_of_a_live_context_goes_on_up(spinning, monkeypatch):
         shut_down(context)
 
 
+# To the main thread: a process-directed signal may wait for another thread to be scheduled (a loaded machine), and
+# then arrive after the import.
 SIGNALLED_IMPORT = """
-import os, signal, time
-os.kill(os.getpid(), signal.SIGINT)  # a Ctrl-C in the middle of an extension's initialisation
-for _ in range(100):
-    time.sleep(0.001)  # bytecode after the signal: where Python would raise KeyboardInterrupt, were it delivered
+import signal, threading
+signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)  # a Ctrl-C in the middle of an import
+total = sum(range(100000))  # bytecode after the signal: where Python would raise KeyboardInterrupt
 finished = True
 """
 

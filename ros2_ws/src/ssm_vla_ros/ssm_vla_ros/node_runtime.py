@@ -227,7 +227,10 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
         print(f"{parser.prog}: error: {EXECUTOR_ENV}={kind!r}: must be one of {', '.join(EXECUTORS)}", file=sys.stderr)
         return 2
     events = kind == "events"
-    if not preload(heavy_imports):
+    try:
+        if not preload(heavy_imports):
+            return 0
+    except KeyboardInterrupt:  # one that reached Python just after the imports: still before the node exists
         return 0
 
     rclpy.init(args=args)
