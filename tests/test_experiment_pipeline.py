@@ -131,7 +131,7 @@ for i in "${!args[@]}"; do
 done
 echo "start $name $(date +%s.%N)" >> "$FAKE_LOG"
 sleep 0.3
-[[ $name == vla-no-depth ]] && sleep 1  # the last training ends well after the others
+[[ $name == vla-no-depth ]] && sleep 3  # the last training ends after the others have been validated
 echo "end $name $(date +%s.%N)" >> "$FAKE_LOG"
 echo '{"ok": true}'
 """
@@ -187,4 +187,12 @@ def test_a_copy_validates_the_runs_already_trained_while_the_other_trains_the_la
     events = run_copies(tmp_path / "root", 2, "vla", "validate")
     last_training_end = max(t for event, name, t in events if event == "end" and "validate" not in name)
     first_validation = min(t for event, name, t in events if event == "start" and "validate" in name)
-    assert first_validation < last_training_end  # the fake's vla-no-depth trains 1 s longer than the others
+    assert first_validation < last_training_end  # the fake's vla-no-depth trains 3 s longer than the others
+
+
+def test_a_copy_evaluates_the_runs_already_trained_while_the_other_trains_the_last(tmp_path):
+    events = run_copies(tmp_path / "root", 2, "vla", "validate", "eval")
+    last_training_end = max(t for event, name, t in events if event == "end" and name.startswith("vla-")
+                            and "." not in name and not name.endswith("-single"))
+    first_evaluation = min(t for event, name, t in events if event == "start" and name.endswith("-single"))
+    assert first_evaluation < last_training_end

@@ -19,8 +19,8 @@
 #
 # Copies of it started side by side share the work, one step each at a time: a step is taken under NAME.json.lock,
 # a copy that finds it taken goes on to the next step, and waits for the taken ones before its next stage. A run's
-# validation and evaluation wait for its own training only, so a copy that finds the last training taken validates
-# and evaluates the runs already trained instead of idling. A training uses one core (THREADS=1), so two copies keep
+# validation and evaluation wait for its own training only: a copy that finds the last training taken validates
+# and evaluates the runs already trained first, and only then waits for that one. A training uses one core (THREADS=1), so two copies keep
 # a 2-core machine busy; give each EVAL_WORKERS=1 so that their evaluations do not run four graphs on two cores.
 #
 # Settings are chosen on A-C only: variant D never appears here, and the evaluation seeds (100000..) are not
@@ -121,14 +121,28 @@ wait_for_taken() {
   TAKEN=()
 }
 
-# per_trained_run FUNCTION: FUNCTION NAME for each run, those already trained first, then each of the others once
-# its training (another copy's) is done.
+# per_trained_run FUNCTION: FUNCTION NAME for each run already trained; the others' (another copy trains them) are
+# deferred to run_deferred, so that a copy validates and evaluates what it can before it waits for a training.
+DEFERRED=()
 per_trained_run() {
-  local name later=()
+  local name
   for name in "${VLAS[@]}"; do
-    if [[ -s $RUNS/$name.train.json ]]; then "$1" "$name"; else later+=("$name"); fi
+    if [[ $DRY_RUN == 1 || -s $RUNS/$name.train.json ]]; then "$1" "$name"; else DEFERRED+=("$1 $name"); fi
   done
-  for name in "${later[@]}"; do wait_for "$RUNS/$name.train.json"; "$1" "$name"; done
+}
+
+# The deferred steps, in their order, each once its run is trained: those ready first, then a wait for the next.
+run_deferred() {
+  local item left
+  while [[ ${#DEFERRED[@]} -gt 0 ]]; do
+    left=()
+    for item in "${DEFERRED[@]}"; do
+      if [[ -s $RUNS/${item#* }.train.json ]]; then ${item%% *} "${item#* }"; else left+=("$item"); fi
+    done
+    DEFERRED=("${left[@]}")
+    [[ ${#DEFERRED[@]} -gt 0 ]] && wait_for "$RUNS/${DEFERRED[0]#* }.train.json"
+  done
+  return 0
 }
 
 stage_collect() {
@@ -252,10 +266,11 @@ for stage in "${STAGES[@]}"; do  # all checked before any runs: a typo must not 
   declare -F "stage_$stage" > /dev/null || { echo "unknown stage '$stage' (collect dataset lam vla validate eval compare candidates)" >&2; exit 2; }
 done
 for stage in "${STAGES[@]}"; do
-  # validate and eval wait for each run's training themselves (per_trained_run), and need nothing else before them
-  [[ $stage == validate || $stage == eval ]] || wait_for_taken
+  # validate and eval need only each run's own training (per_trained_run): no wait before them
+  if [[ $stage != validate && $stage != eval ]]; then run_deferred; wait_for_taken; fi
   log "stage $stage"
   "stage_$stage"
 done
+run_deferred
 wait_for_taken
 log "finished: ${STAGES[*]}"
