@@ -72,8 +72,6 @@ def test_a_failing_shutdown_of_a_live_context_goes_on_up(spinning, monkeypatch):
         shut_down(context)
 
 
-# To the main thread: a process-directed signal may wait for another thread to be scheduled (a loaded machine), and
-# then arrive after the import.
 SIGNALLED_IMPORT = """
 import signal, threading
 signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)  # a Ctrl-C in the middle of an import
@@ -82,19 +80,28 @@ finished = True
 """
 
 
-def test_a_sigint_during_the_heavy_imports_waits_until_they_are_done_and_then_ends_the_node(tmp_path):
-    (tmp_path / "signalled_import.py").write_text(SIGNALLED_IMPORT)
-    probe = ("import sys; from ssm_vla_ros.node_runtime import preload; ok = preload(['signalled_import']); "
-             "print(ok, sys.modules['signalled_import'].finished)")
+def preload_in_a_child(tmp_path, module: str, sigint: str) -> list[str]:
+    """What `preload([module])` returns, and whether the module finished, in a process whose SIGINT starts as
+    `sigint` (a terminal's default, or a background job's SIG_IGN, which a test run from one would pass on)."""
+    probe = (f"import signal, sys; signal.signal(signal.SIGINT, {sigint}); "
+             f"from ssm_vla_ros.node_runtime import preload; ok = preload([{module!r}]); "
+             f"print(ok, sys.modules[{module!r}].finished)")
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
                           env={**os.environ, "PYTHONPATH": str(tmp_path)})
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["False", "True"]
+    return done.stdout.split()
+
+
+def test_a_sigint_during_the_heavy_imports_waits_until_they_are_done_and_then_ends_the_node(tmp_path):
+    (tmp_path / "signalled_import.py").write_text(SIGNALLED_IMPORT)
+    assert preload_in_a_child(tmp_path, "signalled_import", "signal.default_int_handler") == ["False", "True"]
+
+
+def test_an_ignored_sigint_stays_ignored_during_the_heavy_imports(tmp_path):
+    (tmp_path / "signalled_import.py").write_text(SIGNALLED_IMPORT)
+    assert preload_in_a_child(tmp_path, "signalled_import", "signal.SIG_IGN") == ["True", "True"]
 
 
 def test_heavy_imports_without_a_signal_are_imported(tmp_path):
     (tmp_path / "quiet_import.py").write_text("finished = True\n")
-    probe = "import sys; from ssm_vla_ros.node_runtime import preload; print(preload(['quiet_import']), 'quiet_import' in sys.modules)"
-    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
-                          env={**os.environ, "PYTHONPATH": str(tmp_path)})
-    assert done.stdout.split() == ["True", "True"], done.stderr
+    assert preload_in_a_child(tmp_path, "quiet_import", "signal.default_int_handler") == ["True", "True"]
