@@ -20,8 +20,9 @@
 # Copies of it started side by side share the work, one step each at a time: a step is taken under NAME.json.lock,
 # a copy that finds it taken goes on to the next step, and waits for the taken ones before its next stage. A run's
 # validation and evaluation wait for its own training only: a copy that finds the last training taken validates
-# and evaluates the runs already trained first, and only then waits for that one. A training uses one core (THREADS=1), so two copies keep
-# a 2-core machine busy; give each EVAL_WORKERS=1 so that their evaluations do not run four graphs on two cores.
+# and evaluates the runs already trained first, and only then waits for that one. A training uses one core
+# (THREADS=1), so two copies keep a 2-core machine busy; give each EVAL_WORKERS=1 so that their evaluations do not
+# run four graphs on two cores.
 #
 # Settings are chosen on A-C only: variant D never appears here, and the evaluation seeds (100000..) are not
 # the tuning seeds (300000.., variant B). Run it from a checkout of one commit: the six evaluations are paired

@@ -27,7 +27,8 @@ from pathlib import Path
 signal.signal(signal.SIGINT, signal.default_int_handler)
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests"))
-import rclpy  # noqa: E402  (after the tests' conftest has set the ROS environment, which importing it does)
+import conftest  # noqa: E402, F401  (the tests' isolation: a ROS_DOMAIN_ID of its own, localhost, a temp ROS_LOG_DIR)
+import rclpy  # noqa: E402
 from node_executables import NODE_EXECUTABLES  # noqa: E402
 from ros_helpers import wait_for_node  # noqa: E402
 from test_executables import ros2_run_path  # noqa: E402
@@ -38,7 +39,8 @@ def allow_core_dumps() -> None:
 
 
 def one_run(watcher, package: str, executable: str, index: int, out: Path, max_delay_s: float) -> tuple[int, bool]:
-    """(exit code, whether it was seen on the graph) of one start and SIGINT; a failed run's directory is kept."""
+    """(exit code, whether it failed) of one start and SIGINT. A failure (never seen on the graph, an exit code other
+    than 0 or a traceback) keeps its directory."""
     name = f"{executable}_sigint_loop_{index}"
     where = out / f"run{index:04d}"
     where.mkdir(parents=True, exist_ok=True)
@@ -53,11 +55,12 @@ def one_run(watcher, package: str, executable: str, index: int, out: Path, max_d
         proc.kill()
         _, err = proc.communicate()
         err += "\n[killed: still running 30 s after the SIGINT]"
-    if proc.returncode == 0 and seen and "Traceback" not in err:
-        shutil.rmtree(where)
+    failed = proc.returncode != 0 or not seen or "Traceback" in err
+    if failed:
+        (where / "stderr.txt").write_text(f"seen on the graph: {seen}\n{err}")
     else:
-        (where / "stderr.txt").write_text(err)
-    return proc.returncode, seen
+        shutil.rmtree(where)
+    return proc.returncode, failed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,21 +72,23 @@ def main(argv: list[str] | None = None) -> int:
     rclpy.init()
     watcher = rclpy.create_node("sigint_loop_watcher")
     counts: Counter = Counter()
+    failures = 0
     try:
         for index in range(args.runs):
             package, executable = NODE_EXECUTABLES[index % len(NODE_EXECUTABLES)]
-            code, seen = one_run(watcher, package, executable, index, args.out, args.max_delay)
+            code, failed = one_run(watcher, package, executable, index, args.out, args.max_delay)
             counts[code] += 1
-            if code != 0 or not seen:
-                print(f"{time.strftime('%H:%M:%S')} run {index} {executable}: exit {code}, seen on the graph {seen}: "
-                      f"{args.out / f'run{index:04d}'}", flush=True)
+            failures += failed
+            if failed:
+                print(f"{time.strftime('%H:%M:%S')} run {index} {executable}: exit {code}, failed: "
+                      f"{args.out / f'run{index:04d}' / 'stderr.txt'}", flush=True)
             if index % 50 == 49:
                 print(f"{time.strftime('%H:%M:%S')} {index + 1} runs, exit codes {dict(counts)}", flush=True)
     finally:
         watcher.destroy_node()
         rclpy.try_shutdown()
-    print(f"exit codes of {sum(counts.values())} runs: {dict(counts)}")
-    return 0 if set(counts) == {0} else 1
+    print(f"exit codes of {sum(counts.values())} runs: {dict(counts)}; {failures} failed")
+    return 0 if failures == 0 else 1
 
 
 if __name__ == "__main__":

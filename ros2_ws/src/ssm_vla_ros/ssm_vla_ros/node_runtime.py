@@ -212,7 +212,7 @@ def run_node(node_factory: Callable[[], Node], description: str, argv: Sequence[
     `--help` prints the description and exits without touching ROS; everything else is passed to
     rclpy (so `--ros-args -p name:=value -r from:=to` works). SIGINT and SIGTERM end the node
     cleanly with exit code 0. `heavy_imports`: modules the node would otherwise import once it is on the graph
-    (torch for the policy), imported before it joins it with the signals held back (`preload`).
+    (torch for the policy), imported before it joins it, with a SIGINT held back until they are done (`preload`).
     """
     args = list(sys.argv if argv is None else argv)
     non_ros = rclpy.utilities.remove_ros_args(args)
