@@ -322,6 +322,19 @@ def test_a_chunk_computed_before_the_arm_was_moved_by_something_else_is_refused(
     assert loop.core.on_chunk(loop.now, loop.joint_chunk(0.1)) is None  # one from after the push is fine
 
 
+def test_a_chunk_with_nan_is_refused_for_its_nan_even_when_it_is_also_from_before_a_restart():
+    # The refusal names the sender's bug, not the timing it happened to have as well (the faults run's chunk_nan
+    # copies the policy's newest chunk, whose stamp a restart on a busy machine can make old).
+    loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
+    loop.run(0.05)
+    observed = loop.now - loop.dt
+    loop.arm = loop.arm + [0.5, 0, 0, 0, 0, 0, 0]
+    loop.run(0.05)
+    bad = loop.joint_chunk(0.1, stamp=observed)
+    bad = dataclasses.replace(bad, actions=np.where(np.arange(bad.actions.size) % 3 == 0, np.nan, bad.actions))
+    assert "NaN/Inf" in loop.core.on_chunk(loop.now, bad)
+
+
 def test_a_gap_in_joint_states_restarts_from_the_measured_arm_and_drops_the_plan():
     loop = Loop(ExecutorConfig(safety=SafetyConfig(chunk_timeout_s=2.0)))
     loop.run(0.05)

@@ -27,6 +27,7 @@ from ssm_vla_policy.execution.chunks import (
     ReachTolerance,
     check_timing,
     plan_chunk,
+    unpack,
 )
 from ssm_vla_policy.execution.firmware_status import ArmStatus, Severity, Verdict, assess
 from ssm_vla_policy.execution.safety import (
@@ -241,6 +242,9 @@ class ExecutorCore:
                 raise ChunkRejected(f"e-stop active ({self.safety.estop.reason}): release it first")
             if self.firmware.severity is Severity.HOLD:
                 raise ChunkRejected(f"firmware: {self.firmware.reason}: holding until it clears")
+            # What is wrong with the chunk itself (space, shape, NaN) before when it came: a malformed chunk is
+            # refused by name even when it is also late, so its log line points at the sender's bug.
+            unpack(chunk)
             measured = self._state_at(chunk.stamp_s)
             if measured is None:
                 raise ChunkRejected("no joint state yet")
