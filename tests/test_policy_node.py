@@ -209,7 +209,9 @@ class Lifecycle:
         self.node = node
         self.change = node.create_client(ChangeState, "/policy/change_state")
         self.get = node.create_client(GetState, "/policy/get_state")
-        assert self.change.wait_for_service(timeout_sec=20) and self.get.wait_for_service(timeout_sec=20)
+        # As long as wait_ready: the node imports torch before it joins the graph, which a loaded machine slows
+        assert self.change.wait_for_service(timeout_sec=60) and self.get.wait_for_service(timeout_sec=60), \
+            "the policy node's lifecycle services did not appear"
 
     def _call(self, client, request):
         future = client.call_async(request)
