@@ -31,6 +31,7 @@ import conftest  # noqa: E402, F401  (the tests' isolation: a ROS_DOMAIN_ID of i
 import rclpy  # noqa: E402
 from node_executables import NODE_EXECUTABLES  # noqa: E402
 from ros_helpers import wait_for_node  # noqa: E402
+from ssm_vla_ros.node_runtime import shut_down  # noqa: E402
 from test_executables import ros2_run_path  # noqa: E402
 
 
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{time.strftime('%H:%M:%S')} {index + 1} runs, exit codes {dict(counts)}", flush=True)
     finally:
         watcher.destroy_node()
-        rclpy.try_shutdown()
+        shut_down()
     print(f"exit codes of {sum(counts.values())} runs: {dict(counts)}; {failures} failed")
     return 0 if failures == 0 else 1
 

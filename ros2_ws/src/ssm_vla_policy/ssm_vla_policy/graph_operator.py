@@ -19,6 +19,7 @@ from ssm_vla.interface import STACK
 from ssm_vla_msgs.msg import EpisodeStatus
 from ssm_vla_msgs.srv import ResetEpisode
 from ssm_vla_ros import qos
+from ssm_vla_ros.node_runtime import shut_down
 from ssm_vla_policy.execution.safety import latched_reason
 
 
@@ -51,7 +52,7 @@ class GraphOperator:
     def close(self) -> None:
         self.executor.shutdown()
         self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        shut_down(context=self.context)
 
     def _on_status(self, msg: EpisodeStatus) -> None:
         self.status = msg

@@ -38,6 +38,7 @@ def _publish(width: int, height: int, rate_hz: float, duration_s: float) -> int:
     """Publisher process: READY once the recorder subscribes reliably, publishes after GO, prints counts."""
     import numpy as np
     import rclpy
+    from ssm_vla_ros.node_runtime import shut_down
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
 
@@ -83,7 +84,7 @@ def _publish(width: int, height: int, rate_hz: float, duration_s: float) -> int:
         rclpy.spin_once(node, timeout_sec=0.05)
     print(json.dumps({"published": counts, "elapsed_s": elapsed}), flush=True)
     node.destroy_node()
-    rclpy.try_shutdown()
+    shut_down()
     return 0
 
 
@@ -130,11 +131,11 @@ class _Services:
         return future.result()
 
     def close(self) -> None:
-        import rclpy
+        from ssm_vla_ros.node_runtime import shut_down
 
         self.executor.shutdown()
         self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        shut_down(context=self.context)
 
 
 def _episode(services: _Services, recorder: subprocess.Popen, size: tuple[int, int], duration_s: float,

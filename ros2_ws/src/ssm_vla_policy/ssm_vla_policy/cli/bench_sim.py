@@ -79,9 +79,9 @@ class _BridgeProbe:
         self.log.close()
         self.executor.shutdown()
         self.node.destroy_node()
-        import rclpy
+        from ssm_vla_ros.node_runtime import shut_down
 
-        rclpy.try_shutdown(context=self.context)
+        shut_down(context=self.context)
 
 
 @contextlib.contextmanager

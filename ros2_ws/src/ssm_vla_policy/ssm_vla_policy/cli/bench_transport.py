@@ -42,6 +42,7 @@ MATCH_TIMEOUT_S = 30.0  # the publisher's wait for camera_ingest's subscriptions
 def _publisher(duration_s: float, out: str) -> None:
     import numpy as np
     import rclpy
+    from ssm_vla_ros.node_runtime import shut_down
     from ssm_vla_ros import qos
     from sensor_msgs.msg import CameraInfo, Image, JointState
 
@@ -103,11 +104,12 @@ def _publisher(duration_s: float, out: str) -> None:
             rclpy.spin_once(node, timeout_sec=0.1)
     Path(out).write_text(json.dumps(sent), encoding="utf-8")
     node.destroy_node()
-    rclpy.try_shutdown()
+    shut_down()
 
 
 def _subscriber(duration_s: float, out: str) -> None:
     import rclpy
+    from ssm_vla_ros.node_runtime import shut_down
 
     from ssm_vla_msgs.msg import Observation
     from ssm_vla_ros import qos
@@ -132,7 +134,7 @@ def _subscriber(duration_s: float, out: str) -> None:
             rclpy.spin_once(node, timeout_sec=0.1)
     Path(out).write_text(json.dumps(records), encoding="utf-8")
     node.destroy_node()
-    rclpy.try_shutdown()
+    shut_down()
 
 
 # -- the benchmark -----------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from ssm_vla.interface import CAMERA_NAMES, DRIVER, DRIVER_JOINT_NAMES, STACK, J
 from ssm_vla_msgs.msg import ActionChunk
 from ssm_vla_ros import qos
 from ssm_vla_policy.faults.command_monitor import CommandMonitor, unseen_commands
-from ssm_vla_ros.node_runtime import to_seconds, to_time
+from ssm_vla_ros.node_runtime import shut_down, to_seconds, to_time
 
 PROXY_NAMESPACE = "fault_proxy"
 CHUNK_FAULT_RATE_HZ = 10.0  # bad chunks, as often as a policy replans
@@ -105,7 +105,7 @@ class FaultInjector:
                     raise
 
     def close(self) -> None:
-        rclpy.try_shutdown(context=self.context)
+        shut_down(context=self.context)
         self._spinner.join(2.0)
         self.node.destroy_node()
 
