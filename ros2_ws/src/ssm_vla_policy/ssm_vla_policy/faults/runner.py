@@ -190,6 +190,14 @@ def _state_timeouts(evaluator) -> int:
     return int(evaluator.diagnostic_value(EXECUTOR_SAFETY, f"rule_{STATE_TIMEOUT}", "0") or 0)
 
 
+def _note_refusal(evaluator, run: FaultRun) -> None:
+    """The executor's latest refusal, once, if it came from the fault on (its diagnostics hold only the newest)."""
+    refusal = evaluator.diagnostics.get(EXECUTOR_CHUNKS)
+    if run.injected_at is not None and refusal is not None and refusal.message not in run.rejections \
+            and refusal.message != NO_REFUSAL:
+        run.rejections.append(refusal.message)
+
+
 def _drive(scenario: Scenario, evaluator, injector, supervisor, run: FaultRun, stop: threading.Event) -> None:
     """Start the episode, inject and clear the fault on time, follow the episode to its end."""
     deadline = time.monotonic() + WALL_LIMIT_S
@@ -211,10 +219,7 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: FaultRun, s
         motion = evaluator.diagnostics.get(EXECUTOR_MOTION)
         if motion is not None and (not run.motion_states or run.motion_states[-1][1] != motion.message):
             run.motion_states.append((now, motion.message))
-        refusal = evaluator.diagnostics.get(EXECUTOR_CHUNKS)
-        if run.injected_at is not None and refusal is not None and refusal.message not in run.rejections \
-                and refusal.message != NO_REFUSAL:
-            run.rejections.append(refusal.message)
+        _note_refusal(evaluator, run)
         status = evaluator.status
         if status is None or status.episode_id != episode:
             continue
@@ -239,6 +244,7 @@ def _drive(scenario: Scenario, evaluator, injector, supervisor, run: FaultRun, s
     run.ended_at = time.monotonic()
     while time.monotonic() < run.ended_at + DIAGNOSTICS_WAIT_S:  # diagnostics come once a second: the newest counters
         evaluator.spin(0.05)
+        _note_refusal(evaluator, run)  # a short fault can end with the episode before the next diagnostics message
     run.rejected_after = _executor_counter(evaluator, "rejected")
     run.stale_after = _state_timeouts(evaluator)
     run.alive_at_end = supervisor.alive()
